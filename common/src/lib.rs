@@ -1,0 +1,16 @@
+//! What the coordinator and the workers share: the physics and the problems, pure code, no I/O.
+//!
+//! # Layout
+//! - [`vehicle`]: the fixed vehicle parameters (the paper's Table 1).
+//! - [`design`]: the design space (Table 2 plus skyhook gains) and the physical design it decodes to.
+//! - [`model`]: the 8-DOF full car as matrices M, C, K, B_r, B_a; natural modes; exact discretisation.
+//! - [`road`]: deterministic bump roads and the presets R1..R7.
+//! - [`simulate`]: the batch simulator (SIMD RK4 for all laws, matrix exponential for linear ones).
+//! - [`metrics`]: named metrics of a simulated design, and constraints on them.
+
+pub mod design;
+pub mod metrics;
+pub mod model;
+pub mod road;
+pub mod simulate;
+pub mod vehicle;

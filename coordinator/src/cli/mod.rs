@@ -1,0 +1,33 @@
+//! Command-line interface: raw arguments become validated settings here, then each command runs.
+
+mod bench;
+mod simulate;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "coordinator",
+    version,
+    about = "Multi-objective optimisation of full-car suspensions"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate one design over a road and print its objectives, constraints and metrics as JSON.
+    Simulate(simulate::SimulateArgs),
+    /// Measure the simulator's and the optimizer's speed and print a table.
+    Bench(bench::BenchArgs),
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Simulate(args) => simulate::run(args),
+        Command::Bench(args) => bench::run(args),
+    }
+}

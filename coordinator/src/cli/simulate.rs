@@ -1,0 +1,126 @@
+//! `coordinator simulate`: one design, one road, JSON on stdout, optional CSV trace.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use serde_json::{Map, Value, json};
+
+use common::design::{DesignSpace, SuspensionKind};
+use common::metrics::{ConstraintSpec, Metric};
+use common::model::N_STATE;
+use common::simulate::{Response, Trace, channel, check_integrator, simulate_traced};
+
+use crate::config::RunConfig;
+
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// Suspension law: passive, active or semi-active.
+    #[arg(long, value_parser = clap::value_parser!(String))]
+    suspension: String,
+    /// The design, every variable once: k_front=21500,c_front=1250,...
+    #[arg(long)]
+    design: String,
+    /// Road preset R1..R7 or a road TOML file (overrides the config file).
+    #[arg(long)]
+    road: Option<String>,
+    /// Vehicle speed, m/s.
+    #[arg(long, allow_hyphen_values = true)]
+    speed: Option<f64>,
+    /// Simulated time, s.
+    #[arg(long = "t-end", allow_hyphen_values = true)]
+    t_end: Option<f64>,
+    /// Fixed time step, s.
+    #[arg(long, allow_hyphen_values = true)]
+    dt: Option<f64>,
+    /// Integrator: rk4 (all laws) or exact (passive, active).
+    #[arg(long)]
+    integrator: Option<String>,
+    /// Run configuration file (vehicle, road, simulation, design space).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write the time histories to this CSV file.
+    #[arg(long)]
+    trace: Option<PathBuf>,
+}
+
+pub fn run(args: SimulateArgs) -> Result<()> {
+    let kind: SuspensionKind = args.suspension.parse().map_err(anyhow::Error::msg)?;
+    let mut config = match &args.config {
+        Some(path) => RunConfig::load(path)?,
+        None => RunConfig::default(),
+    };
+    if let Some(road) = args.road {
+        config.road.name = road;
+        config.base_dir = PathBuf::new();
+    }
+    if let Some(v) = args.speed {
+        config.road.speed_mps = v;
+    }
+    if let Some(t) = args.t_end {
+        config.simulation.t_end_s = t;
+    }
+    if let Some(dt) = args.dt {
+        config.simulation.dt_s = dt;
+    }
+    if let Some(name) = &args.integrator {
+        config.simulation.integrator = serde_json::from_value(Value::String(name.clone()))
+            .map_err(|_| anyhow::anyhow!("unknown integrator `{name}` (expected rk4 or exact)"))?;
+    }
+    let space = DesignSpace::new(kind, &config.design_space)?;
+    let x = space.parse_assignments(&args.design)?;
+    let design = space.decode(&x);
+    let scenario = config.scenario()?;
+    check_integrator(kind, scenario.sim.integrator).map_err(anyhow::Error::msg)?;
+    let prepared = scenario.prepare().map_err(anyhow::Error::msg)?;
+    let (response, trace) = simulate_traced(&prepared, kind, &design, &[0.0; N_STATE]);
+    if let Some(path) = &args.trace {
+        write_trace(path, &trace)
+            .with_context(|| format!("cannot write trace {}", path.display()))?;
+    }
+    let report = report_json(
+        &response,
+        &[Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
+        &ConstraintSpec::paper(),
+    );
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
+}
+
+/// `{"objectives": {..}, "constraints": {..}, "metrics": {..}}` for one response.
+pub fn report_json(
+    response: &Response,
+    objectives: &[Metric],
+    constraints: &[ConstraintSpec],
+) -> Value {
+    let objectives: Map<String, Value> = objectives
+        .iter()
+        .map(|m| (m.name().to_string(), json!(m.value(response))))
+        .collect();
+    let constraints: Map<String, Value> = constraints
+        .iter()
+        .map(|c| (c.name.clone(), json!(c.value(response))))
+        .collect();
+    let metrics: Map<String, Value> = Metric::all()
+        .map(|m| (m.name().to_string(), json!(m.value(response))))
+        .collect();
+    json!({ "objectives": objectives, "constraints": constraints, "metrics": metrics })
+}
+
+fn write_trace(path: &std::path::Path, trace: &Trace) -> std::io::Result<()> {
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    write!(out, "t_s")?;
+    for name in channel::NAMES {
+        write!(out, ",{name}")?;
+    }
+    writeln!(out)?;
+    for (t, row) in trace.t_s.iter().zip(&trace.channels) {
+        write!(out, "{t}")?;
+        for v in row {
+            write!(out, ",{v}")?;
+        }
+        writeln!(out)?;
+    }
+    out.flush()
+}

@@ -1,0 +1,93 @@
+//! The run configuration file (TOML): one place that turns a file into validated settings.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+use common::design::DesignSpaceConfig;
+use common::road::{PRESETS, RoadProfile};
+use common::simulate::{Scenario, SimSettings};
+use common::vehicle::VehicleParams;
+
+/// Which road to drive and how fast (the `[road]` table).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RoadConfig {
+    /// A preset name (R1..R7) or the path of a road TOML file (relative to the config file).
+    pub name: String,
+    pub speed_mps: f64,
+}
+
+impl Default for RoadConfig {
+    fn default() -> Self {
+        Self {
+            name: "R1".into(),
+            speed_mps: 20.0,
+        }
+    }
+}
+
+/// Everything a run is described by. Every table is optional; an unknown key is an error.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    pub vehicle: VehicleParams,
+    pub road: RoadConfig,
+    pub simulation: SimSettings,
+    pub design_space: DesignSpaceConfig,
+    /// Directory the config was read from, to resolve relative paths.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+/// Reads and parses a TOML file into `T`, naming the file (and, through toml, the key) on error.
+pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read {what} {}", path.display()))?;
+    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{what} {}: {e}", path.display()))
+}
+
+impl RunConfig {
+    pub fn load(path: &Path) -> Result<Self> {
+        let mut config: RunConfig = read_toml(path, "config file")?;
+        config.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Ok(config)
+    }
+
+    /// Resolves the road: a preset by name, else a road file.
+    pub fn road_profile(&self) -> Result<RoadProfile> {
+        load_road(&self.road.name, &self.base_dir)
+    }
+
+    /// The scenario (car, road, speed, time grid), validated.
+    pub fn scenario(&self) -> Result<Scenario> {
+        let scenario = Scenario {
+            vehicle: self.vehicle.clone(),
+            road: self.road_profile()?,
+            speed_mps: self.road.speed_mps,
+            sim: self.simulation.clone(),
+        };
+        scenario.validate().map_err(anyhow::Error::msg)?;
+        Ok(scenario)
+    }
+}
+
+/// A road preset (`R1`..`R7`) or a TOML file of bumps.
+pub fn load_road(name: &str, base_dir: &Path) -> Result<RoadProfile> {
+    if let Some(road) = RoadProfile::preset(name) {
+        return Ok(road);
+    }
+    let looks_like_file = name.ends_with(".toml") || name.contains('/') || name.contains('\\');
+    if !looks_like_file {
+        bail!(
+            "unknown road preset `{name}`; presets are {}, or give a road file FILE.toml",
+            PRESETS.join(", ")
+        );
+    }
+    let path = base_dir.join(name);
+    let road: RoadProfile = read_toml(&path, "road file")?;
+    road.validate()
+        .map_err(|e| anyhow::anyhow!("road file {}: {e}", path.display()))?;
+    Ok(road)
+}
