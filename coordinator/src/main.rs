@@ -1,15 +1,12 @@
 //! The coordinator binary: simulates one design, runs and benchmarks the optimisation.
 
-mod cli;
-mod config;
-
 use std::process::ExitCode;
 
 use clap::Parser;
 
 fn main() -> ExitCode {
-    let args = cli::Cli::parse();
-    match cli::run(args) {
+    let args = coordinator::cli::Cli::parse();
+    match coordinator::cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");

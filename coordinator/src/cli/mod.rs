@@ -1,6 +1,7 @@
 //! Command-line interface: raw arguments become validated settings here, then each command runs.
 
 mod bench;
+pub mod run;
 mod simulate;
 
 use anyhow::Result;
@@ -21,6 +22,8 @@ pub struct Cli {
 enum Command {
     /// Simulate one design over a road and print its objectives, constraints and metrics as JSON.
     Simulate(simulate::SimulateArgs),
+    /// Optimise a problem with NSGA-II and write the front and history into --out.
+    Run(run::RunArgs),
     /// Measure the simulator's and the optimizer's speed and print a table.
     Bench(bench::BenchArgs),
 }
@@ -29,5 +32,6 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(args) => simulate::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Run(args) => run::run(args),
     }
 }

@@ -1,0 +1,17 @@
+//! The coordinator: owns the optimisation. It asks NSGA-II for candidates, has them evaluated
+//! (on its own threads, or by workers over the bus), tells the results back, and writes results.
+//!
+//! # Layout
+//! - [`optimizer`]: NSGA-II as a pure ask/tell state machine, with its sorting and operators.
+//! - [`indicators`]: hypervolume and IGD.
+//! - [`evaluator`]: the seam between the run loop and where evaluations happen.
+//! - [`run`]: the run loop and the result files.
+//! - [`config`]: the run configuration file.
+//! - [`cli`]: the command line.
+
+pub mod cli;
+pub mod config;
+pub mod evaluator;
+pub mod indicators;
+pub mod optimizer;
+pub mod run;

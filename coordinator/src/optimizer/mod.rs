@@ -1,0 +1,489 @@
+//! NSGA-II (Deb, Pratap, Agarwal, Meyarivan 2002) as a pure ask/tell state machine: no I/O, no
+//! async, no transport. All randomness is drawn from one seeded stream when candidates are asked
+//! for, and results are put back by candidate id, so the arrival order of results cannot change a
+//! run.
+
+pub mod operators;
+pub mod random;
+pub mod sorting;
+
+use std::collections::{BTreeMap, HashSet};
+
+use serde::{Deserialize, Serialize};
+
+use common::problems::Evaluation;
+use operators::{PolynomialMutation, SimulatedBinaryCrossover};
+use random::RandomStream;
+use sorting::{constrained_dominates, constrained_ranks, crowding_distances};
+
+/// Settings of a run; see [`Nsga2Params::validate`] for what is refused.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Nsga2Params {
+    /// Population size N (and offspring per generation).
+    pub pop_size: usize,
+    /// Generations, counting the initial population as generation 1 (pymoo's convention):
+    /// `pop 100, generations 250` is 25,000 evaluations.
+    pub generations: usize,
+    /// Optional cap on evaluations: no generation is started that would exceed it.
+    pub max_evaluations: Option<u64>,
+    pub seed: u64,
+    pub crossover: SimulatedBinaryCrossover,
+    pub mutation: PolynomialMutation,
+    /// Re-draw offspring identical to a parent or to another offspring (pymoo's default).
+    pub eliminate_duplicates: bool,
+}
+
+impl Default for Nsga2Params {
+    fn default() -> Self {
+        Self {
+            pop_size: 100,
+            generations: 250,
+            max_evaluations: None,
+            seed: 1,
+            crossover: SimulatedBinaryCrossover::default(),
+            mutation: PolynomialMutation::default(),
+            eliminate_duplicates: true,
+        }
+    }
+}
+
+impl Nsga2Params {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.pop_size < 4 {
+            return Err(format!(
+                "pop_size must be at least 4, got {}",
+                self.pop_size
+            ));
+        }
+        if self.generations == 0 {
+            return Err("generations must be at least 1".into());
+        }
+        if self
+            .max_evaluations
+            .is_some_and(|m| m < self.pop_size as u64)
+        {
+            return Err("max_evaluations must cover at least the initial population".into());
+        }
+        let probabilities = [
+            (
+                "crossover probability p_c",
+                Some(self.crossover.probability),
+            ),
+            (
+                "crossover variable probability",
+                Some(self.crossover.variable_probability),
+            ),
+            (
+                "mutation probability per offspring",
+                Some(self.mutation.probability),
+            ),
+            (
+                "mutation probability p_m",
+                self.mutation.variable_probability,
+            ),
+        ];
+        for (name, p) in probabilities {
+            if let Some(p) = p
+                && !(0.0..=1.0).contains(&p)
+            {
+                return Err(format!("{name} must be within [0, 1], got {p}"));
+            }
+        }
+        for (name, eta) in [
+            ("crossover index eta_c", self.crossover.eta),
+            ("mutation index eta_m", self.mutation.eta),
+        ] {
+            if !(eta.is_finite() && eta >= 0.0) {
+                return Err(format!("{name} must be a finite number >= 0, got {eta}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Identity of a candidate: its generation (1 = initial population) and its index in it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct CandidateId {
+    pub generation: u32,
+    pub index: u32,
+}
+
+/// A design handed out for evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    pub id: CandidateId,
+    pub x: Vec<f64>,
+}
+
+/// An evaluated member of the population.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Individual {
+    pub x: Vec<f64>,
+    pub objectives: Vec<f64>,
+    pub constraints: Vec<f64>,
+    /// Total constraint violation, sum of max(0, g); infinite when the evaluation failed.
+    pub violation: f64,
+    /// Why the evaluation failed, if it did.
+    pub failure: Option<String>,
+    pub rank: usize,
+    pub crowding: f64,
+}
+
+impl Individual {
+    fn from_evaluation(x: Vec<f64>, evaluation: Evaluation, n_obj: usize, n_con: usize) -> Self {
+        let checked = evaluation.and_then(|s| {
+            if s.objectives.len() != n_obj || s.constraints.len() != n_con {
+                Err(format!(
+                    "expected {n_obj} objectives and {n_con} constraints, got {} and {}",
+                    s.objectives.len(),
+                    s.constraints.len()
+                ))
+            } else if !s
+                .objectives
+                .iter()
+                .chain(&s.constraints)
+                .all(|v| v.is_finite())
+            {
+                Err("evaluation returned a non-finite value".into())
+            } else {
+                Ok(s)
+            }
+        });
+        match checked {
+            Ok(s) => {
+                let violation = s.constraints.iter().map(|g| g.max(0.0)).sum();
+                Self {
+                    x,
+                    objectives: s.objectives,
+                    constraints: s.constraints,
+                    violation,
+                    failure: None,
+                    rank: 0,
+                    crowding: 0.0,
+                }
+            }
+            // A failed candidate is the worst of the infeasible: it survives only if nothing else can.
+            Err(reason) => Self {
+                x,
+                objectives: vec![f64::INFINITY; n_obj],
+                constraints: vec![f64::INFINITY; n_con],
+                violation: f64::INFINITY,
+                failure: Some(reason),
+                rank: 0,
+                crowding: 0.0,
+            },
+        }
+    }
+
+    pub fn is_feasible(&self) -> bool {
+        self.violation <= 0.0
+    }
+}
+
+/// Why a result was not taken.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TellError {
+    #[error("candidate {0:?} is not of the generation being evaluated ({1})")]
+    WrongGeneration(CandidateId, u32),
+    #[error("candidate {0:?} does not exist")]
+    UnknownCandidate(CandidateId),
+    #[error("candidate {0:?} already has a result")]
+    AlreadyTold(CandidateId),
+}
+
+/// The optimizer's complete state (serialisable, for checkpoints).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Nsga2 {
+    params: Nsga2Params,
+    bounds: Vec<(f64, f64)>,
+    n_objectives: usize,
+    n_constraints: usize,
+    rng: RandomStream,
+    /// The generation being evaluated (1 = initial population).
+    generation: u32,
+    /// The survivors so far (empty before generation 1 is told).
+    population: Vec<Individual>,
+    /// Candidates of the current generation and their results as they come in.
+    pending: Vec<Vec<f64>>,
+    results: Vec<Option<Individual>>,
+    evaluations: u64,
+    /// Failed evaluations by reason.
+    failures: BTreeMap<String, u64>,
+}
+
+impl Nsga2 {
+    pub fn new(
+        params: Nsga2Params,
+        bounds: Vec<(f64, f64)>,
+        n_objectives: usize,
+        n_constraints: usize,
+    ) -> Result<Self, String> {
+        params.validate()?;
+        for (i, &(lo, hi)) in bounds.iter().enumerate() {
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(format!(
+                    "variable {i}: lower bound {lo} must be below upper bound {hi}"
+                ));
+            }
+        }
+        if bounds.is_empty() || n_objectives == 0 {
+            return Err("a problem needs at least one variable and one objective".into());
+        }
+        let mut rng = RandomStream::new(params.seed);
+        let pending: Vec<Vec<f64>> = (0..params.pop_size)
+            .map(|_| bounds.iter().map(|&(lo, hi)| rng.uniform(lo, hi)).collect())
+            .collect();
+        let results = vec![None; pending.len()];
+        Ok(Self {
+            params,
+            bounds,
+            n_objectives,
+            n_constraints,
+            rng,
+            generation: 1,
+            population: Vec::new(),
+            pending,
+            results,
+            evaluations: 0,
+            failures: BTreeMap::new(),
+        })
+    }
+
+    pub fn params(&self) -> &Nsga2Params {
+        &self.params
+    }
+
+    /// The generation being evaluated (1 = initial population).
+    pub fn generation(&self) -> u32 {
+        self.generation
+    }
+
+    pub fn evaluations(&self) -> u64 {
+        self.evaluations
+    }
+
+    pub fn failures(&self) -> &BTreeMap<String, u64> {
+        &self.failures
+    }
+
+    /// The current survivors, with rank and crowding distance.
+    pub fn population(&self) -> &[Individual] {
+        &self.population
+    }
+
+    /// True once the last generation has been told, or the evaluation budget is spent.
+    pub fn is_finished(&self) -> bool {
+        self.pending.is_empty()
+    }
+
+    /// The candidates of the current generation that still lack a result.
+    pub fn ask(&self) -> Vec<Candidate> {
+        self.pending
+            .iter()
+            .zip(&self.results)
+            .enumerate()
+            .filter(|(_, (_, r))| r.is_none())
+            .map(|(i, (x, _))| Candidate {
+                id: CandidateId {
+                    generation: self.generation,
+                    index: i as u32,
+                },
+                x: x.clone(),
+            })
+            .collect()
+    }
+
+    /// Takes the result of one candidate. When the generation is complete, survival runs and the
+    /// next generation's candidates are made; returns true then.
+    pub fn tell(&mut self, id: CandidateId, evaluation: Evaluation) -> Result<bool, TellError> {
+        if id.generation != self.generation || self.pending.is_empty() {
+            return Err(TellError::WrongGeneration(id, self.generation));
+        }
+        let slot = self
+            .results
+            .get_mut(id.index as usize)
+            .ok_or(TellError::UnknownCandidate(id))?;
+        if slot.is_some() {
+            return Err(TellError::AlreadyTold(id));
+        }
+        let individual = Individual::from_evaluation(
+            self.pending[id.index as usize].clone(),
+            evaluation,
+            self.n_objectives,
+            self.n_constraints,
+        );
+        if let Some(reason) = &individual.failure {
+            *self.failures.entry(reason.clone()).or_default() += 1;
+        }
+        *slot = Some(individual);
+        self.evaluations += 1;
+        if self.results.iter().any(Option::is_none) {
+            return Ok(false);
+        }
+        self.advance();
+        Ok(true)
+    }
+
+    /// Elitist survival of parents + offspring, then the next offspring.
+    fn advance(&mut self) {
+        let mut merged = std::mem::take(&mut self.population);
+        merged.extend(
+            self.results
+                .drain(..)
+                .map(|r| r.expect("all results present")),
+        );
+        self.population = survive(merged, self.params.pop_size);
+        self.pending.clear();
+        let budget_left = self
+            .params
+            .max_evaluations
+            .is_none_or(|m| self.evaluations + self.params.pop_size as u64 <= m);
+        if (self.generation as usize) < self.params.generations && budget_left {
+            self.generation += 1;
+            self.pending = self.make_offspring();
+            self.results = vec![None; self.pending.len()];
+        }
+    }
+
+    /// Binary tournament between a and b: constrained domination, then crowding, then a coin.
+    fn tournament(&mut self, a: usize, b: usize) -> usize {
+        let (p, q) = (&self.population[a], &self.population[b]);
+        if p.violation > 0.0 || q.violation > 0.0 {
+            if p.violation != q.violation {
+                return if p.violation < q.violation { a } else { b };
+            }
+        } else if constrained_dominates(&p.objectives, p.violation, &q.objectives, q.violation) {
+            return a;
+        } else if constrained_dominates(&q.objectives, q.violation, &p.objectives, p.violation) {
+            return b;
+        }
+        if p.crowding != q.crowding {
+            return if p.crowding > q.crowding { a } else { b };
+        }
+        if self.rng.chance(0.5) { a } else { b }
+    }
+
+    fn make_offspring(&mut self) -> Vec<Vec<f64>> {
+        let n = self.params.pop_size;
+        let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
+        let mut seen: HashSet<Vec<u64>> = if self.params.eliminate_duplicates {
+            self.population.iter().map(|p| bits(&p.x)).collect()
+        } else {
+            HashSet::new()
+        };
+        let mut offspring = Vec::with_capacity(n);
+        // pymoo gives up re-drawing duplicates after 100 rounds; so do we, keeping what we have.
+        for _round in 0..100 {
+            // Tournament pairs come from shuffles of the population, so everyone competes equally often.
+            let needed = 4 * n.div_ceil(2);
+            let len = self.population.len();
+            let contestants: Vec<usize> = std::iter::repeat_with(|| self.rng.permutation(len))
+                .take(needed.div_ceil(len))
+                .flatten()
+                .take(needed)
+                .collect();
+            for pair in contestants.chunks_exact(4) {
+                let a = self.tournament(pair[0], pair[1]);
+                let b = self.tournament(pair[2], pair[3]);
+                let (pa, pb) = (self.population[a].x.clone(), self.population[b].x.clone());
+                let (mut c1, mut c2) =
+                    self.params
+                        .crossover
+                        .cross(&pa, &pb, &self.bounds, &mut self.rng);
+                self.params
+                    .mutation
+                    .mutate(&mut c1, &self.bounds, &mut self.rng);
+                self.params
+                    .mutation
+                    .mutate(&mut c2, &self.bounds, &mut self.rng);
+                for child in [c1, c2] {
+                    if offspring.len() < n
+                        && (!self.params.eliminate_duplicates || seen.insert(bits(&child)))
+                    {
+                        offspring.push(child);
+                    }
+                }
+                if offspring.len() == n {
+                    return offspring;
+                }
+            }
+        }
+        // Still short after every retry: accept duplicates rather than stall.
+        while offspring.len() < n {
+            offspring.push(
+                self.population[offspring.len() % self.population.len()]
+                    .x
+                    .clone(),
+            );
+        }
+        offspring
+    }
+
+    /// The non-dominated feasible members of the population.
+    pub fn front(&self) -> Vec<&Individual> {
+        self.population
+            .iter()
+            .filter(|p| p.rank == 0 && p.is_feasible())
+            .collect()
+    }
+}
+
+/// Elitist survival: ranks a set under constrained domination and keeps whole fronts while they
+/// fit; the front that does not fit is pruned by crowding distance ([`sorting::prune_by_crowding`]).
+pub fn survive(mut merged: Vec<Individual>, n: usize) -> Vec<Individual> {
+    assign_rank_and_crowding(&mut merged);
+    let n_fronts = merged.iter().map(|p| p.rank + 1).max().unwrap_or(0);
+    let mut keep = vec![false; merged.len()];
+    let mut kept = 0;
+    for rank in 0..n_fronts {
+        let front: Vec<usize> = (0..merged.len())
+            .filter(|&i| merged[i].rank == rank)
+            .collect();
+        if kept + front.len() <= n {
+            front.iter().for_each(|&i| keep[i] = true);
+            kept += front.len();
+        } else {
+            let points: Vec<&[f64]> = front
+                .iter()
+                .map(|&i| merged[i].objectives.as_slice())
+                .collect();
+            for j in sorting::prune_by_crowding(&points, n - kept) {
+                keep[front[j]] = true;
+            }
+            break;
+        }
+        if kept == n {
+            break;
+        }
+    }
+    merged
+        .into_iter()
+        .zip(keep)
+        .filter(|(_, k)| *k)
+        .map(|(p, _)| p)
+        .collect()
+}
+
+/// Sets `rank` (constrained domination) and `crowding` (within each front) of every member.
+pub fn assign_rank_and_crowding(members: &mut [Individual]) {
+    let objectives: Vec<&[f64]> = members.iter().map(|p| p.objectives.as_slice()).collect();
+    let violations: Vec<f64> = members.iter().map(|p| p.violation).collect();
+    let ranks = constrained_ranks(&objectives, &violations);
+    let n_fronts = ranks.iter().max().map_or(0, |r| r + 1);
+    let mut fronts: Vec<Vec<usize>> = vec![Vec::new(); n_fronts];
+    for (i, &r) in ranks.iter().enumerate() {
+        fronts[r].push(i);
+    }
+    let mut crowding = vec![0.0; members.len()];
+    for front in &fronts {
+        let points: Vec<&[f64]> = front.iter().map(|&i| objectives[i]).collect();
+        for (&i, d) in front.iter().zip(crowding_distances(&points)) {
+            crowding[i] = d;
+        }
+    }
+    for (i, p) in members.iter_mut().enumerate() {
+        p.rank = ranks[i];
+        p.crowding = crowding[i];
+    }
+}

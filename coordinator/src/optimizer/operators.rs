@@ -1,0 +1,122 @@
+//! Variation operators with bounds: simulated binary crossover (Deb & Agrawal 1995) and
+//! polynomial mutation (Deb & Goyal 1996), in the bounded forms of Deb's NSGA-II code and pymoo.
+//! Powers go through `libm` so that children are the same bits on every platform.
+
+use super::random::RandomStream;
+
+/// Simulated binary crossover.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SimulatedBinaryCrossover {
+    /// Distribution index eta_c: larger keeps children closer to their parents. Default 15.
+    pub eta: f64,
+    /// Probability that a pair of parents is crossed at all. Default 0.9.
+    pub probability: f64,
+    /// Probability that one variable of a crossed pair is recombined. Default 0.5.
+    pub variable_probability: f64,
+}
+
+impl Default for SimulatedBinaryCrossover {
+    fn default() -> Self {
+        Self {
+            eta: 15.0,
+            probability: 0.9,
+            variable_probability: 0.5,
+        }
+    }
+}
+
+impl SimulatedBinaryCrossover {
+    /// Two children of two parents, within `bounds`.
+    pub fn cross(
+        &self,
+        a: &[f64],
+        b: &[f64],
+        bounds: &[(f64, f64)],
+        rng: &mut RandomStream,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let (mut c1, mut c2) = (a.to_vec(), b.to_vec());
+        if !rng.chance(self.probability) {
+            return (c1, c2);
+        }
+        for (i, &(lo, hi)) in bounds.iter().enumerate() {
+            if !rng.chance(self.variable_probability) {
+                continue;
+            }
+            let (y1, y2) = if a[i] < b[i] {
+                (a[i], b[i])
+            } else {
+                (b[i], a[i])
+            };
+            let delta = y2 - y1;
+            if delta <= 1e-14 || lo == hi {
+                continue;
+            }
+            let u = rng.unit();
+            // The spread factor, shrunk near each bound so that children stay inside (Deb's bounded SBX).
+            let beta_q = |beta: f64| {
+                let alpha = 2.0 - libm::pow(beta, -(self.eta + 1.0));
+                if u <= 1.0 / alpha {
+                    libm::pow(u * alpha, 1.0 / (self.eta + 1.0))
+                } else {
+                    libm::pow(1.0 / (2.0 - u * alpha), 1.0 / (self.eta + 1.0))
+                }
+            };
+            let low = 0.5 * ((y1 + y2) - beta_q(1.0 + 2.0 * (y1 - lo) / delta) * delta);
+            let high = 0.5 * ((y1 + y2) + beta_q(1.0 + 2.0 * (hi - y2) / delta) * delta);
+            let (low, high) = (low.clamp(lo, hi), high.clamp(lo, hi));
+            if rng.chance(0.5) {
+                (c1[i], c2[i]) = (high, low);
+            } else {
+                (c1[i], c2[i]) = (low, high);
+            }
+        }
+        (c1, c2)
+    }
+}
+
+/// Polynomial mutation.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PolynomialMutation {
+    /// Distribution index eta_m: larger makes smaller steps. Default 20.
+    pub eta: f64,
+    /// Probability that an offspring is mutated at all. Default 0.9 (pymoo's); 1.0 is Deb 2002's.
+    pub probability: f64,
+    /// Probability that one variable of a mutated offspring changes; `None` means p_m = 1 / n_vars.
+    pub variable_probability: Option<f64>,
+}
+
+impl Default for PolynomialMutation {
+    fn default() -> Self {
+        Self {
+            eta: 20.0,
+            probability: 0.9,
+            variable_probability: None,
+        }
+    }
+}
+
+impl PolynomialMutation {
+    pub fn mutate(&self, x: &mut [f64], bounds: &[(f64, f64)], rng: &mut RandomStream) {
+        if !rng.chance(self.probability) {
+            return;
+        }
+        let p = self.variable_probability.unwrap_or(1.0 / x.len() as f64);
+        let power = 1.0 / (self.eta + 1.0);
+        for (xi, &(lo, hi)) in x.iter_mut().zip(bounds) {
+            if !rng.chance(p) || lo == hi {
+                continue;
+            }
+            let span = hi - lo;
+            let (d1, d2) = ((*xi - lo) / span, (hi - *xi) / span);
+            let u = rng.unit();
+            let delta_q = if u <= 0.5 {
+                let v = 2.0 * u + (1.0 - 2.0 * u) * libm::pow(1.0 - d1, self.eta + 1.0);
+                libm::pow(v, power) - 1.0
+            } else {
+                let v = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * libm::pow(1.0 - d2, self.eta + 1.0);
+                1.0 - libm::pow(v, power)
+            };
+            *xi = (*xi + delta_q * span).clamp(lo, hi);
+        }
+    }
+}

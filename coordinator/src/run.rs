@@ -1,0 +1,257 @@
+//! The run loop: ask the optimizer, evaluate, tell, record history; and the result files.
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value, json};
+
+use common::problems::Problem;
+
+use crate::evaluator::Evaluator;
+use crate::indicators::{NORMALISED_REFERENCE, hypervolume, normalise};
+use crate::optimizer::{Individual, Nsga2, Nsga2Params};
+
+/// One line of `history.csv`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HistoryRow {
+    pub generation: u32,
+    pub evaluations: u64,
+    /// Hypervolume of the feasible non-dominated set in normalised objectives (reference 1.1).
+    pub hypervolume: f64,
+    pub n_feasible: usize,
+    pub elapsed_s: f64,
+}
+
+/// How objectives are normalised for the hypervolume: the problem's own, or (when it has none)
+/// the ideal and nadir of the first generation's feasible designs, fixed for the whole run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HvNormalisation {
+    pub ideal: Vec<f64>,
+    pub nadir: Vec<f64>,
+}
+
+impl HvNormalisation {
+    fn from_population(population: &[Individual]) -> Option<Self> {
+        let feasible: Vec<&Individual> = population.iter().filter(|p| p.is_feasible()).collect();
+        let n_obj = feasible.first()?.objectives.len();
+        let ideal: Vec<f64> = (0..n_obj)
+            .map(|k| {
+                feasible
+                    .iter()
+                    .map(|p| p.objectives[k])
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        let nadir: Vec<f64> = (0..n_obj)
+            .map(|k| {
+                let hi = feasible
+                    .iter()
+                    .map(|p| p.objectives[k])
+                    .fold(f64::NEG_INFINITY, f64::max);
+                if hi > ideal[k] { hi } else { ideal[k] + 1.0 }
+            })
+            .collect();
+        Some(Self { ideal, nadir })
+    }
+
+    pub fn hypervolume(&self, front: &[Vec<f64>]) -> f64 {
+        let reference = vec![NORMALISED_REFERENCE; self.ideal.len()];
+        hypervolume(&normalise(front, &self.ideal, &self.nadir), &reference)
+    }
+}
+
+/// What a finished (or stopped) run leaves behind.
+pub struct RunOutcome {
+    pub optimizer: Nsga2,
+    pub history: Vec<HistoryRow>,
+    pub normalisation: Option<HvNormalisation>,
+}
+
+impl RunOutcome {
+    /// Objective vectors of the final non-dominated feasible set.
+    pub fn front_objectives(&self) -> Vec<Vec<f64>> {
+        self.optimizer
+            .front()
+            .iter()
+            .map(|p| p.objectives.clone())
+            .collect()
+    }
+}
+
+/// Runs NSGA-II on `problem` to the end, calling `progress` after every generation.
+pub fn optimise(
+    problem: &dyn Problem,
+    params: Nsga2Params,
+    evaluator: &mut dyn Evaluator,
+    progress: &mut dyn FnMut(&HistoryRow),
+) -> Result<RunOutcome> {
+    let mut optimizer = Nsga2::new(
+        params,
+        problem.bounds(),
+        problem.objective_names().len(),
+        problem.constraint_names().len(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let mut normalisation = problem
+        .normalisation()
+        .map(|(ideal, nadir)| HvNormalisation { ideal, nadir });
+    let mut history = Vec::new();
+    let start = Instant::now();
+    while !optimizer.is_finished() {
+        let generation = optimizer.generation();
+        let candidates = optimizer.ask();
+        let mut rejected = Vec::new();
+        evaluator.evaluate(problem, &candidates, &mut |id, evaluation| {
+            if let Err(e) = optimizer.tell(id, evaluation) {
+                rejected.push(e);
+            }
+        })?;
+        if let Some(e) = rejected.first() {
+            anyhow::bail!("the evaluator returned a result the optimizer refused: {e}");
+        }
+        anyhow::ensure!(
+            optimizer.generation() != generation || optimizer.is_finished(),
+            "the evaluator did not return every candidate of generation {generation}"
+        );
+        if normalisation.is_none() {
+            normalisation = HvNormalisation::from_population(optimizer.population());
+        }
+        let front: Vec<Vec<f64>> = optimizer
+            .front()
+            .iter()
+            .map(|p| p.objectives.clone())
+            .collect();
+        let row = HistoryRow {
+            generation,
+            evaluations: optimizer.evaluations(),
+            hypervolume: normalisation
+                .as_ref()
+                .map_or(0.0, |n| n.hypervolume(&front)),
+            n_feasible: optimizer
+                .population()
+                .iter()
+                .filter(|p| p.is_feasible())
+                .count(),
+            elapsed_s: start.elapsed().as_secs_f64(),
+        };
+        progress(&row);
+        history.push(row);
+    }
+    Ok(RunOutcome {
+        optimizer,
+        history,
+        normalisation,
+    })
+}
+
+/// The final front, sorted by the first objective (then the rest), for stable files.
+fn sorted_front(outcome: &RunOutcome) -> Vec<&Individual> {
+    let mut front = outcome.optimizer.front();
+    front.sort_by(|a, b| {
+        a.objectives
+            .iter()
+            .zip(&b.objectives)
+            .map(|(x, y)| x.total_cmp(y))
+            .chain(a.x.iter().zip(&b.x).map(|(x, y)| x.total_cmp(y)))
+            .find(|o| o.is_ne())
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    front
+}
+
+/// Writes `front.csv`, `front.json` and `history.csv` into `dir`.
+/// Floats are printed in the shortest form that reads back to the same bits.
+pub fn write_results(dir: &Path, problem: &dyn Problem, outcome: &RunOutcome) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output directory {}", dir.display()))?;
+    let (vars, objs, cons) = (
+        problem.variable_names(),
+        problem.objective_names(),
+        problem.constraint_names(),
+    );
+    let front = sorted_front(outcome);
+
+    let mut csv = String::new();
+    csv.push_str(
+        &vars
+            .iter()
+            .chain(&objs)
+            .chain(&cons)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(","),
+    );
+    csv.push('\n');
+    for p in &front {
+        let row: Vec<String> =
+            p.x.iter()
+                .chain(&p.objectives)
+                .chain(&p.constraints)
+                .map(|v| v.to_string())
+                .collect();
+        csv.push_str(&row.join(","));
+        csv.push('\n');
+    }
+    write_atomically(&dir.join("front.csv"), csv.as_bytes())?;
+
+    let named = |names: &[String], values: &[f64]| -> Map<String, Value> {
+        names
+            .iter()
+            .cloned()
+            .zip(values.iter().map(|v| json!(v)))
+            .collect()
+    };
+    let designs: Vec<Value> = front
+        .iter()
+        .map(|p| {
+            json!({
+                "variables": named(&vars, &p.x),
+                "objectives": named(&objs, &p.objectives),
+                "constraints": named(&cons, &p.constraints),
+            })
+        })
+        .collect();
+    let params = outcome.optimizer.params();
+    let document = json!({
+        "problem": problem.id(),
+        "seed": params.seed,
+        "pop_size": params.pop_size,
+        "generations": outcome.optimizer.generation(),
+        "evaluations": outcome.optimizer.evaluations(),
+        "failed_evaluations": outcome.optimizer.failures(),
+        "hypervolume_normalisation": outcome.normalisation,
+        "variables": vars,
+        "objectives": objs,
+        "constraints": cons,
+        "front": designs,
+    });
+    write_atomically(
+        &dir.join("front.json"),
+        serde_json::to_string_pretty(&document)?.as_bytes(),
+    )?;
+
+    let mut history = String::from("generation,evaluations,hypervolume,n_feasible,elapsed_s\n");
+    for h in &outcome.history {
+        history.push_str(&format!(
+            "{},{},{},{},{:.6}\n",
+            h.generation, h.evaluations, h.hypervolume, h.n_feasible, h.elapsed_s
+        ));
+    }
+    write_atomically(&dir.join("history.csv"), history.as_bytes())
+}
+
+/// Writes a file by renaming a complete temporary file over it, so readers never see half a file.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    let mut file =
+        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+    file.write_all(bytes)?;
+    file.sync_all()?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}
