@@ -10,6 +10,63 @@ use common::road::{PRESETS, RoadProfile};
 use common::simulate::{Scenario, SimSettings};
 use common::vehicle::VehicleParams;
 
+/// Command-line flags that override the scenario of a config file (shared by `simulate` and `run`).
+#[derive(clap::Args, Debug, Default, Clone)]
+pub struct ScenarioFlags {
+    /// Road preset R1..R7 or a road TOML file (overrides the config file).
+    #[arg(long)]
+    pub road: Option<String>,
+    /// Vehicle speed, m/s.
+    #[arg(long, allow_hyphen_values = true)]
+    pub speed: Option<f64>,
+    /// Simulated time, s.
+    #[arg(long = "t-end", allow_hyphen_values = true)]
+    pub t_end: Option<f64>,
+    /// Fixed time step, s.
+    #[arg(long, allow_hyphen_values = true)]
+    pub dt: Option<f64>,
+    /// Integrator: rk4 (all laws) or exact (passive, active).
+    #[arg(long)]
+    pub integrator: Option<String>,
+}
+
+impl ScenarioFlags {
+    /// Writes the flags that were given over `config`.
+    pub fn apply(&self, config: &mut RunConfig) -> Result<()> {
+        if let Some(road) = &self.road {
+            config.road.name = road.clone();
+            // a road file named on the command line is relative to the working directory
+            config.base_dir = PathBuf::new();
+        }
+        if let Some(v) = self.speed {
+            config.road.speed_mps = v;
+        }
+        if let Some(t) = self.t_end {
+            config.simulation.t_end_s = t;
+        }
+        if let Some(dt) = self.dt {
+            config.simulation.dt_s = dt;
+        }
+        if let Some(name) = &self.integrator {
+            config.simulation.integrator =
+                serde_json::from_value(serde_json::Value::String(name.clone())).map_err(|_| {
+                    anyhow::anyhow!("unknown integrator `{name}` (expected rk4 or exact)")
+                })?;
+        }
+        Ok(())
+    }
+}
+
+/// Reads the config file if one is given, else the defaults; then applies the flags.
+pub fn load_config(path: Option<&Path>, flags: &ScenarioFlags) -> Result<RunConfig> {
+    let mut config = match path {
+        Some(path) => RunConfig::load(path)?,
+        None => RunConfig::default(),
+    };
+    flags.apply(&mut config)?;
+    Ok(config)
+}
+
 /// Which road to drive and how fast (the `[road]` table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -21,9 +21,15 @@ pub trait Evaluator {
 }
 
 /// Evaluates on this process's threads: the batch is split into contiguous chunks, one per thread.
+/// Batches too cheap to be worth a thread (benchmark problems) stay on the calling thread.
 pub struct InProcessEvaluator {
     threads: usize,
+    /// Smoothed wall time of one evaluation, s (None until measured).
+    seconds_per_evaluation: Option<f64>,
 }
+
+/// Below this much work per extra thread, starting the thread costs more than it saves.
+const MIN_SECONDS_PER_THREAD: f64 = 200e-6;
 
 impl InProcessEvaluator {
     /// `threads = 0` means one per available core.
@@ -33,7 +39,18 @@ impl InProcessEvaluator {
         } else {
             threads
         };
-        Self { threads }
+        Self {
+            threads,
+            seconds_per_evaluation: None,
+        }
+    }
+
+    /// Threads worth using for `n` evaluations, from the measured cost of earlier ones.
+    fn threads_for(&self, n: usize) -> usize {
+        match self.seconds_per_evaluation {
+            None => self.threads.min(n.max(1)),
+            Some(t) => ((n as f64 * t / MIN_SECONDS_PER_THREAD) as usize).clamp(1, self.threads),
+        }
     }
 }
 
@@ -44,32 +61,41 @@ impl Evaluator for InProcessEvaluator {
         candidates: &[Candidate],
         report: &mut dyn FnMut(CandidateId, Evaluation),
     ) -> Result<()> {
+        let start = std::time::Instant::now();
+        let threads = self.threads_for(candidates.len());
         // Chunks of whole SIMD lane groups keep every thread's simulator batches full.
         let lanes = common::simulate::LANES;
-        let chunk = candidates
-            .len()
-            .div_ceil(self.threads)
-            .div_ceil(lanes)
-            .max(1)
-            * lanes;
-        let results: Vec<Vec<Evaluation>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = candidates
-                .chunks(chunk)
-                .map(|part| {
-                    scope.spawn(move || {
-                        let xs: Vec<Vec<f64>> = part.iter().map(|c| c.x.clone()).collect();
-                        problem.evaluate_batch(&xs)
+        let chunk = candidates.len().div_ceil(threads).div_ceil(lanes).max(1) * lanes;
+        let evaluate = |part: &[Candidate]| {
+            let xs: Vec<Vec<f64>> = part.iter().map(|c| c.x.clone()).collect();
+            problem.evaluate_batch(&xs)
+        };
+        let results: Vec<Vec<Evaluation>> = if threads == 1 {
+            vec![evaluate(candidates)]
+        } else {
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = candidates
+                    .chunks(chunk)
+                    .map(|part| scope.spawn(move || evaluate(part)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| {
+                        h.join().unwrap_or_else(|_| {
+                            vec![Err("the evaluation panicked".to_string()); chunk]
+                        })
                     })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| vec![Err("the evaluation panicked".to_string()); chunk])
-                })
-                .collect()
-        });
+                    .collect()
+            })
+        };
+        if !candidates.is_empty() {
+            let per_evaluation =
+                start.elapsed().as_secs_f64() * threads as f64 / candidates.len() as f64;
+            self.seconds_per_evaluation = Some(
+                self.seconds_per_evaluation
+                    .map_or(per_evaluation, |t| 0.7 * t + 0.3 * per_evaluation),
+            );
+        }
         for (c, r) in candidates.iter().zip(results.into_iter().flatten()) {
             report(c.id, r);
         }

@@ -10,7 +10,7 @@ use common::metrics::{ConstraintSpec, Metric};
 use common::problems::{Benchmark, Problem, SuspensionProblem};
 use common::simulate::check_integrator;
 
-use crate::config::RunConfig;
+use crate::config::{RunConfig, ScenarioFlags, load_config};
 use crate::evaluator::InProcessEvaluator;
 use crate::optimizer::Nsga2Params;
 use crate::run::{optimise, write_results};
@@ -53,6 +53,8 @@ pub struct RunArgs {
     /// Run configuration file (vehicle, road, simulation, design space).
     #[arg(long)]
     config: Option<PathBuf>,
+    #[command(flatten)]
+    scenario: ScenarioFlags,
     /// Output directory.
     #[arg(long, default_value = "out")]
     out: PathBuf,
@@ -111,10 +113,7 @@ pub fn build_problem(name: &str, suspension: &str, config: &RunConfig) -> Result
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    let config = match &args.config {
-        Some(path) => RunConfig::load(path)?,
-        None => RunConfig::default(),
-    };
+    let config = load_config(args.config.as_deref(), &args.scenario)?;
     let params = params(&args);
     params.validate().map_err(anyhow::Error::msg)?;
     let problem = build_problem(&args.problem, &args.suspension, &config)?;

@@ -12,7 +12,7 @@ use common::metrics::{ConstraintSpec, Metric};
 use common::model::N_STATE;
 use common::simulate::{Response, Trace, channel, check_integrator, simulate_traced};
 
-use crate::config::RunConfig;
+use crate::config::{ScenarioFlags, load_config};
 
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
@@ -22,21 +22,8 @@ pub struct SimulateArgs {
     /// The design, every variable once: k_front=21500,c_front=1250,...
     #[arg(long)]
     design: String,
-    /// Road preset R1..R7 or a road TOML file (overrides the config file).
-    #[arg(long)]
-    road: Option<String>,
-    /// Vehicle speed, m/s.
-    #[arg(long, allow_hyphen_values = true)]
-    speed: Option<f64>,
-    /// Simulated time, s.
-    #[arg(long = "t-end", allow_hyphen_values = true)]
-    t_end: Option<f64>,
-    /// Fixed time step, s.
-    #[arg(long, allow_hyphen_values = true)]
-    dt: Option<f64>,
-    /// Integrator: rk4 (all laws) or exact (passive, active).
-    #[arg(long)]
-    integrator: Option<String>,
+    #[command(flatten)]
+    scenario: ScenarioFlags,
     /// Run configuration file (vehicle, road, simulation, design space).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -47,27 +34,7 @@ pub struct SimulateArgs {
 
 pub fn run(args: SimulateArgs) -> Result<()> {
     let kind: SuspensionKind = args.suspension.parse().map_err(anyhow::Error::msg)?;
-    let mut config = match &args.config {
-        Some(path) => RunConfig::load(path)?,
-        None => RunConfig::default(),
-    };
-    if let Some(road) = args.road {
-        config.road.name = road;
-        config.base_dir = PathBuf::new();
-    }
-    if let Some(v) = args.speed {
-        config.road.speed_mps = v;
-    }
-    if let Some(t) = args.t_end {
-        config.simulation.t_end_s = t;
-    }
-    if let Some(dt) = args.dt {
-        config.simulation.dt_s = dt;
-    }
-    if let Some(name) = &args.integrator {
-        config.simulation.integrator = serde_json::from_value(Value::String(name.clone()))
-            .map_err(|_| anyhow::anyhow!("unknown integrator `{name}` (expected rk4 or exact)"))?;
-    }
+    let config = load_config(args.config.as_deref(), &args.scenario)?;
     let space = DesignSpace::new(kind, &config.design_space)?;
     let x = space.parse_assignments(&args.design)?;
     let design = space.decode(&x);

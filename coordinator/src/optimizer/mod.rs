@@ -8,6 +8,7 @@ pub mod random;
 pub mod sorting;
 
 use std::collections::{BTreeMap, HashSet};
+use std::hash::{BuildHasherDefault, Hasher};
 
 use serde::{Deserialize, Serialize};
 
@@ -207,6 +208,8 @@ pub struct Nsga2 {
     /// Candidates of the current generation and their results as they come in.
     pending: Vec<Vec<f64>>,
     results: Vec<Option<Individual>>,
+    /// How many of `results` are still `None`.
+    missing: usize,
     evaluations: u64,
     /// Failed evaluations by reason.
     failures: BTreeMap<String, u64>,
@@ -235,6 +238,7 @@ impl Nsga2 {
             .map(|_| bounds.iter().map(|&(lo, hi)| rng.uniform(lo, hi)).collect())
             .collect();
         let results = vec![None; pending.len()];
+        let missing = pending.len();
         Ok(Self {
             params,
             bounds,
@@ -245,6 +249,7 @@ impl Nsga2 {
             population: Vec::new(),
             pending,
             results,
+            missing,
             evaluations: 0,
             failures: BTreeMap::new(),
         })
@@ -308,7 +313,7 @@ impl Nsga2 {
             return Err(TellError::AlreadyTold(id));
         }
         let individual = Individual::from_evaluation(
-            self.pending[id.index as usize].clone(),
+            std::mem::take(&mut self.pending[id.index as usize]),
             evaluation,
             self.n_objectives,
             self.n_constraints,
@@ -318,7 +323,8 @@ impl Nsga2 {
         }
         *slot = Some(individual);
         self.evaluations += 1;
-        if self.results.iter().any(Option::is_none) {
+        self.missing -= 1;
+        if self.missing > 0 {
             return Ok(false);
         }
         self.advance();
@@ -343,63 +349,44 @@ impl Nsga2 {
             self.generation += 1;
             self.pending = self.make_offspring();
             self.results = vec![None; self.pending.len()];
+            self.missing = self.pending.len();
         }
-    }
-
-    /// Binary tournament between a and b: constrained domination, then crowding, then a coin.
-    fn tournament(&mut self, a: usize, b: usize) -> usize {
-        let (p, q) = (&self.population[a], &self.population[b]);
-        if p.violation > 0.0 || q.violation > 0.0 {
-            if p.violation != q.violation {
-                return if p.violation < q.violation { a } else { b };
-            }
-        } else if constrained_dominates(&p.objectives, p.violation, &q.objectives, q.violation) {
-            return a;
-        } else if constrained_dominates(&q.objectives, q.violation, &p.objectives, p.violation) {
-            return b;
-        }
-        if p.crowding != q.crowding {
-            return if p.crowding > q.crowding { a } else { b };
-        }
-        if self.rng.chance(0.5) { a } else { b }
     }
 
     fn make_offspring(&mut self) -> Vec<Vec<f64>> {
         let n = self.params.pop_size;
-        let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
-        let mut seen: HashSet<Vec<u64>> = if self.params.eliminate_duplicates {
-            self.population.iter().map(|p| bits(&p.x)).collect()
+        let (population, rng, bounds, params) =
+            (&self.population, &mut self.rng, &self.bounds, &self.params);
+        // Offspring already made, and the parents, by a 64-bit digest of their bits.
+        let mut seen: HashSet<u64, BuildHasherDefault<FastHasher>> = if params.eliminate_duplicates
+        {
+            population.iter().map(|p| digest(&p.x)).collect()
         } else {
-            HashSet::new()
+            HashSet::default()
         };
         let mut offspring = Vec::with_capacity(n);
         // pymoo gives up re-drawing duplicates after 100 rounds; so do we, keeping what we have.
         for _round in 0..100 {
             // Tournament pairs come from shuffles of the population, so everyone competes equally often.
             let needed = 4 * n.div_ceil(2);
-            let len = self.population.len();
-            let contestants: Vec<usize> = std::iter::repeat_with(|| self.rng.permutation(len))
+            let len = population.len();
+            let contestants: Vec<usize> = std::iter::repeat_with(|| rng.permutation(len))
                 .take(needed.div_ceil(len))
                 .flatten()
                 .take(needed)
                 .collect();
             for pair in contestants.chunks_exact(4) {
-                let a = self.tournament(pair[0], pair[1]);
-                let b = self.tournament(pair[2], pair[3]);
-                let (pa, pb) = (self.population[a].x.clone(), self.population[b].x.clone());
+                let a = tournament(population, pair[0], pair[1], rng);
+                let b = tournament(population, pair[2], pair[3], rng);
                 let (mut c1, mut c2) =
-                    self.params
+                    params
                         .crossover
-                        .cross(&pa, &pb, &self.bounds, &mut self.rng);
-                self.params
-                    .mutation
-                    .mutate(&mut c1, &self.bounds, &mut self.rng);
-                self.params
-                    .mutation
-                    .mutate(&mut c2, &self.bounds, &mut self.rng);
+                        .cross(&population[a].x, &population[b].x, bounds, rng);
+                params.mutation.mutate(&mut c1, bounds, rng);
+                params.mutation.mutate(&mut c2, bounds, rng);
                 for child in [c1, c2] {
                     if offspring.len() < n
-                        && (!self.params.eliminate_duplicates || seen.insert(bits(&child)))
+                        && (!params.eliminate_duplicates || seen.insert(digest(&child)))
                     {
                         offspring.push(child);
                     }
@@ -426,6 +413,54 @@ impl Nsga2 {
             .iter()
             .filter(|p| p.rank == 0 && p.is_feasible())
             .collect()
+    }
+}
+
+/// Binary tournament between a and b: constrained domination, then crowding, then a coin.
+fn tournament(population: &[Individual], a: usize, b: usize, rng: &mut RandomStream) -> usize {
+    let (p, q) = (&population[a], &population[b]);
+    if p.violation > 0.0 || q.violation > 0.0 {
+        if p.violation != q.violation {
+            return if p.violation < q.violation { a } else { b };
+        }
+    } else if constrained_dominates(&p.objectives, p.violation, &q.objectives, q.violation) {
+        return a;
+    } else if constrained_dominates(&q.objectives, q.violation, &p.objectives, p.violation) {
+        return b;
+    }
+    if p.crowding != q.crowding {
+        return if p.crowding > q.crowding { a } else { b };
+    }
+    if rng.chance(0.5) { a } else { b }
+}
+
+/// A 64-bit digest of a design vector's exact bits (splitmix64 finalizer per word). Two designs
+/// with one digest are taken as duplicates: a false match, at odds of about 2^-64, only re-draws an
+/// offspring.
+fn digest(x: &[f64]) -> u64 {
+    x.iter().fold(0x9e37_79b9_7f4a_7c15u64, |h, v| {
+        let mut z = (h ^ v.to_bits()).wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    })
+}
+
+/// A pass-through hasher: the digests are already well mixed.
+#[derive(Default)]
+struct FastHasher(u64);
+
+impl Hasher for FastHasher {
+    fn write(&mut self, _: &[u8]) {
+        unreachable!("only u64 digests are hashed")
+    }
+
+    fn write_u64(&mut self, v: u64) {
+        self.0 = v;
+    }
+
+    fn finish(&self) -> u64 {
+        self.0
     }
 }
 

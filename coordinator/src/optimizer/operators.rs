@@ -1,8 +1,34 @@
 //! Variation operators with bounds: simulated binary crossover (Deb & Agrawal 1995) and
 //! polynomial mutation (Deb & Goyal 1996), in the bounded forms of Deb's NSGA-II code and pymoo.
-//! Powers go through `libm` so that children are the same bits on every platform.
+//! Powers are computed portably ([`portable_pow`]) so that children are the same bits everywhere.
 
 use super::random::RandomStream;
+
+/// x^y for x >= 0, the same bits on every platform: integer exponents (eta + 1 for the usual
+/// integer distribution indices) by repeated squaring, roots 1/2^k by square roots, others as
+/// exp(y ln x), all in plain IEEE or `libm` arithmetic. Far cheaper than a correctly rounded pow, which these operators do not need.
+fn portable_pow(x: f64, y: f64) -> f64 {
+    if y == y.trunc() && y.abs() <= 64.0 {
+        let (mut base, mut n, mut result) = (x, y.abs() as u32, 1.0);
+        while n > 0 {
+            if n & 1 == 1 {
+                result *= base;
+            }
+            base *= base;
+            n >>= 1;
+        }
+        return if y < 0.0 { 1.0 / result } else { result };
+    }
+    // Roots 1/2^k (eta + 1 = 16 for the default eta_c = 15) by k square roots, exact per step.
+    let inverse = 1.0 / y;
+    if inverse == inverse.trunc()
+        && (1.0..=64.0).contains(&inverse)
+        && (inverse as u32).is_power_of_two()
+    {
+        return (0..(inverse as u32).trailing_zeros()).fold(x, |r, _| r.sqrt());
+    }
+    libm::exp(y * libm::log(x))
+}
 
 /// Simulated binary crossover.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -13,6 +39,24 @@ pub struct SimulatedBinaryCrossover {
     pub probability: f64,
     /// Probability that one variable of a crossed pair is recombined. Default 0.5.
     pub variable_probability: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::portable_pow;
+
+    #[test]
+    fn portable_pow_agrees_with_pow() {
+        for x in [0.0, 1e-300, 0.3, 0.999, 1.0, 1.7, 123.4] {
+            for y in [16.0, 21.0, -16.0, 1.0 / 16.0, 1.0 / 21.0, 0.5, 2.5] {
+                let (ours, reference) = (portable_pow(x, y), x.powf(y));
+                assert!(
+                    ours == reference || (ours - reference).abs() <= 1e-14 * reference.abs(),
+                    "{x}^{y}: {ours} vs {reference}"
+                );
+            }
+        }
+    }
 }
 
 impl Default for SimulatedBinaryCrossover {
@@ -54,11 +98,11 @@ impl SimulatedBinaryCrossover {
             let u = rng.unit();
             // The spread factor, shrunk near each bound so that children stay inside (Deb's bounded SBX).
             let beta_q = |beta: f64| {
-                let alpha = 2.0 - libm::pow(beta, -(self.eta + 1.0));
+                let alpha = 2.0 - portable_pow(beta, -(self.eta + 1.0));
                 if u <= 1.0 / alpha {
-                    libm::pow(u * alpha, 1.0 / (self.eta + 1.0))
+                    portable_pow(u * alpha, 1.0 / (self.eta + 1.0))
                 } else {
-                    libm::pow(1.0 / (2.0 - u * alpha), 1.0 / (self.eta + 1.0))
+                    portable_pow(1.0 / (2.0 - u * alpha), 1.0 / (self.eta + 1.0))
                 }
             };
             let low = 0.5 * ((y1 + y2) - beta_q(1.0 + 2.0 * (y1 - lo) / delta) * delta);
@@ -110,11 +154,11 @@ impl PolynomialMutation {
             let (d1, d2) = ((*xi - lo) / span, (hi - *xi) / span);
             let u = rng.unit();
             let delta_q = if u <= 0.5 {
-                let v = 2.0 * u + (1.0 - 2.0 * u) * libm::pow(1.0 - d1, self.eta + 1.0);
-                libm::pow(v, power) - 1.0
+                let v = 2.0 * u + (1.0 - 2.0 * u) * portable_pow(1.0 - d1, self.eta + 1.0);
+                portable_pow(v, power) - 1.0
             } else {
-                let v = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * libm::pow(1.0 - d2, self.eta + 1.0);
-                1.0 - libm::pow(v, power)
+                let v = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * portable_pow(1.0 - d2, self.eta + 1.0);
+                1.0 - portable_pow(v, power)
             };
             *xi = (*xi + delta_q * span).clamp(lo, hi);
         }

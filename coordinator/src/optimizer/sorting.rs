@@ -37,29 +37,34 @@ fn lexicographic(a: &[f64], b: &[f64]) -> Ordering {
 /// Pareto rank (0 = first front) of every point. Two objectives take an O(N log N) path;
 /// more use the efficient non-dominated sort with sequential search (Zhang et al. 2015).
 pub fn non_dominated_ranks(points: &[&[f64]]) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..points.len()).collect();
-    // Lexicographic order: no point can be dominated by one that comes after it.
-    order.sort_by(|&a, &b| lexicographic(points[a], points[b]).then(a.cmp(&b)));
     let mut ranks = vec![0; points.len()];
     if points.first().is_some_and(|p| p.len() == 2) {
+        // Lexicographic order: no point can be dominated by one that comes after it.
+        let mut sorted: Vec<(f64, f64, usize)> = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (p[0], p[1], i))
+            .collect();
+        sorted.sort_unstable_by(|a, b| {
+            a.0.total_cmp(&b.0)
+                .then(a.1.total_cmp(&b.1))
+                .then(a.2.cmp(&b.2))
+        });
         // Each front's last member has the front's smallest f2. "Front k dominates p" is monotone in
         // k, so a binary search over the fronts' last members finds p's front.
-        let mut last: Vec<usize> = Vec::new();
-        for &p in &order {
-            let (f1, f2) = (points[p][0], points[p][1]);
-            let dominated_by = |&q: &usize| {
-                let (g1, g2) = (points[q][0], points[q][1]);
-                g2 < f2 || (g2 == f2 && g1 < f1)
-            };
-            let k = last.partition_point(dominated_by);
+        let mut last: Vec<(f64, f64)> = Vec::new();
+        for (f1, f2, p) in sorted {
+            let k = last.partition_point(|&(g1, g2)| g2 < f2 || (g2 == f2 && g1 < f1));
             if k == last.len() {
-                last.push(p);
+                last.push((f1, f2));
             } else {
-                last[k] = p;
+                last[k] = (f1, f2);
             }
             ranks[p] = k;
         }
     } else {
+        let mut order: Vec<usize> = (0..points.len()).collect();
+        order.sort_by(|&a, &b| lexicographic(points[a], points[b]).then(a.cmp(&b)));
         let mut fronts: Vec<Vec<usize>> = Vec::new();
         for &p in &order {
             let k = fronts
