@@ -7,12 +7,14 @@
 //! - [`road`]: deterministic bump roads and the presets R1..R7.
 //! - [`simulate`]: the batch simulator (SIMD RK4 for all laws, matrix exponential for linear ones).
 //! - [`metrics`]: named metrics of a simulated design, and constraints on them.
+//! - [`protocol`]: the coordinator-worker wire protocol and key space (the only bytes in this crate).
 //! - [`problems`]: the `Problem` trait, the suspension problem and the benchmarks (ZDT, BNH, OSY).
 
 pub mod design;
 pub mod metrics;
 pub mod model;
 pub mod problems;
+pub mod protocol;
 pub mod road;
 pub mod simulate;
 pub mod vehicle;

@@ -6,9 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::design::{DesignSpace, SuspensionKind};
+use crate::design::{DesignSpace, DesignSpaceConfig, SuspensionKind};
 use crate::metrics::{ConstraintSpec, Metric};
-use crate::simulate::{PreparedScenario, simulate_batch};
+use crate::simulate::{PreparedScenario, Scenario, check_integrator, simulate_batch};
 
 /// Objectives and constraint values of one design.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -373,6 +373,104 @@ impl Problem for SuspensionProblem {
                 let f = self.objectives.iter().map(|m| m.value(&r)).collect();
                 let g = self.constraints.iter().map(|c| c.value(&r)).collect();
                 finite_scores(f, g).map_err(|_| "the simulation did not stay finite".to_string())
+            })
+            .collect()
+    }
+}
+
+/// A problem as data: what the coordinator sends to workers so they can build the same problem.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ProblemSpec {
+    /// A benchmark by name (`zdt1`, `osy`, ...).
+    Benchmark(String),
+    /// The suspension problem.
+    Suspension {
+        kind: SuspensionKind,
+        scenario: Scenario,
+        design_space: DesignSpaceConfig,
+        objectives: Vec<Metric>,
+        constraints: Vec<ConstraintSpec>,
+    },
+    /// A problem for testing deployments (see [`Diagnostic`]).
+    Diagnostic(Diagnostic),
+}
+
+impl ProblemSpec {
+    pub fn build(&self) -> Result<Box<dyn Problem>, String> {
+        match self {
+            ProblemSpec::Benchmark(name) => {
+                Benchmark::from_name(name).map(|b| Box::new(b) as Box<dyn Problem>).ok_or_else(|| format!("unknown benchmark `{name}`"))
+            }
+            ProblemSpec::Suspension { kind, scenario, design_space, objectives, constraints } => {
+                check_integrator(*kind, scenario.sim.integrator)?;
+                if objectives.is_empty() {
+                    return Err("the suspension problem needs at least one objective".into());
+                }
+                Ok(Box::new(SuspensionProblem {
+                    space: DesignSpace::new(*kind, design_space).map_err(|e| e.to_string())?,
+                    scenario: scenario.prepare()?,
+                    objectives: objectives.clone(),
+                    constraints: constraints.clone(),
+                }))
+            }
+            ProblemSpec::Diagnostic(d) => {
+                if d.n_vars < 2 {
+                    return Err("the diagnostic problem needs at least 2 variables".into());
+                }
+                Ok(Box::new(d.clone()))
+            }
+        }
+    }
+}
+
+/// A cheap two-objective problem (f1 = x1, f2 = 1 - x1 + x2 on [0, 1]^n) for measuring and
+/// testing deployments: it can burn a fixed CPU time per evaluation, and it can abort the
+/// evaluating process on chosen designs, to show what the system does with a design that kills
+/// its workers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Diagnostic {
+    pub n_vars: usize,
+    /// CPU time burnt per evaluation, microseconds.
+    pub busy_us: f64,
+    /// Abort the evaluating process when x1 is below this value.
+    pub abort_below: Option<f64>,
+}
+
+impl Problem for Diagnostic {
+    fn id(&self) -> String {
+        "diagnostic".into()
+    }
+
+    fn variable_names(&self) -> Vec<String> {
+        (1..=self.n_vars).map(|i| format!("x{i}")).collect()
+    }
+
+    fn bounds(&self) -> Vec<(f64, f64)> {
+        vec![(0.0, 1.0); self.n_vars]
+    }
+
+    fn objective_names(&self) -> Vec<String> {
+        vec!["f1".into(), "f2".into()]
+    }
+
+    fn constraint_names(&self) -> Vec<String> {
+        vec![]
+    }
+
+    fn evaluate_batch(&self, xs: &[Vec<f64>]) -> Vec<Evaluation> {
+        xs.iter()
+            .map(|x| {
+                check_vector(x, self.n_vars)?;
+                if self.abort_below.is_some_and(|limit| x[0] < limit) {
+                    std::process::abort();
+                }
+                if self.busy_us > 0.0 {
+                    let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(self.busy_us * 1e-6);
+                    while std::time::Instant::now() < until {
+                        std::hint::spin_loop();
+                    }
+                }
+                finite_scores(vec![x[0], 1.0 - x[0] + x[1]], vec![])
             })
             .collect()
     }

@@ -18,6 +18,14 @@ pub trait Evaluator {
 
     /// A line saying where evaluation happens (for logs and reports).
     fn describe(&self) -> String;
+
+    /// The run is over: let anything serving it know.
+    fn finish(&mut self) {}
+
+    /// What the evaluator counted during the run (for `front.json`), if anything.
+    fn report(&self) -> Option<serde_json::Value> {
+        None
+    }
 }
 
 /// Evaluates on this process's threads: the batch is split into contiguous chunks, one per thread.

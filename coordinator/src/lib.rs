@@ -5,10 +5,12 @@
 //! - [`optimizer`]: NSGA-II as a pure ask/tell state machine, with its sorting and operators.
 //! - [`indicators`]: hypervolume and IGD.
 //! - [`evaluator`]: the seam between the run loop and where evaluations happen.
+//! - [`bus`]: the Zenoh evaluator: leases to pulling workers, failure handling, exactly-once results.
 //! - [`run`]: the run loop and the result files.
 //! - [`config`]: the run configuration file.
 //! - [`cli`]: the command line.
 
+pub mod bus;
 pub mod cli;
 pub mod config;
 pub mod evaluator;

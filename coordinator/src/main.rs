@@ -6,6 +6,7 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let args = coordinator::cli::Cli::parse();
+    worker::bus::init_logging();
     match coordinator::cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -68,6 +68,8 @@ pub struct RunOutcome {
     pub optimizer: Nsga2,
     pub history: Vec<HistoryRow>,
     pub normalisation: Option<HvNormalisation>,
+    /// What the evaluator counted (the bus's leases, late and duplicate results, refusals).
+    pub transport: Option<serde_json::Value>,
 }
 
 impl RunOutcome {
@@ -140,6 +142,7 @@ pub fn optimise(
         progress(&row);
         history.push(row);
     }
+    evaluator.finish();
     Ok(RunOutcome {
         optimizer,
         history,
@@ -223,6 +226,7 @@ pub fn write_results(dir: &Path, problem: &dyn Problem, outcome: &RunOutcome) ->
         "evaluations": outcome.optimizer.evaluations(),
         "failed_evaluations": outcome.optimizer.failures(),
         "hypervolume_normalisation": outcome.normalisation,
+        "transport": outcome.transport,
         "variables": vars,
         "objectives": objs,
         "constraints": cons,

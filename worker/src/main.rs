@@ -1,5 +1,81 @@
-//! The stateless evaluation worker. Until the bus lands it only reports what it would serve.
+//! The worker binary: joins the bus and serves evaluations until stopped.
 
-fn main() -> anyhow::Result<()> {
-    anyhow::bail!("the worker serves evaluations over Zenoh, which is not built yet (issue 4)")
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use tracing::{error, info, warn};
+
+use worker::bus::{BusArgs, init_logging};
+use worker::{Refused, ServeEnd, WorkerOptions, serve};
+
+#[derive(Parser, Debug)]
+#[command(name = "worker", version, about = "Evaluates suspension designs for a coordinator, over Zenoh")]
+struct Args {
+    #[command(flatten)]
+    bus: BusArgs,
+    /// Evaluation threads (default: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Exit when the run this worker served ends.
+    #[arg(long)]
+    once: bool,
+    /// Serve only this run id.
+    #[arg(long)]
+    run: Option<String>,
+    /// A name for this worker in logs (default: the host name).
+    #[arg(long)]
+    name: Option<String>,
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+async fn stop_signal() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+}
+
+async fn main_async(args: Args) -> ExitCode {
+    let options = WorkerOptions { threads: args.threads, once: args.once, run: args.run.clone(), name: args.name.clone(), ..Default::default() };
+    // An unreachable router is retried with backoff: workers may start before it.
+    let mut backoff = Duration::from_millis(500);
+    let session = loop {
+        match args.bus.open().await {
+            Ok(s) => break s,
+            Err(e) => {
+                warn!("{e:#}; retrying in {:.1} s", backoff.as_secs_f64());
+                tokio::select! {
+                    _ = stop_signal() => return ExitCode::SUCCESS,
+                    _ = tokio::time::sleep(backoff) => {}
+                }
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+            }
+        }
+    };
+    let result = serve(session.clone(), options, stop_signal()).await;
+    let _ = session.close().await;
+    match result {
+        Ok(ServeEnd::Shutdown) => {
+            info!("stopped");
+            ExitCode::SUCCESS
+        }
+        Ok(ServeEnd::RunEnded) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<Refused>().is_some() => {
+            error!("{e:#}");
+            ExitCode::from(2)
+        }
+        Err(e) => {
+            error!("{e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    init_logging();
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("tokio runtime");
+    runtime.block_on(main_async(args))
 }

@@ -1,6 +1,7 @@
 //! Command-line interface: raw arguments become validated settings here, then each command runs.
 
 mod bench;
+mod router;
 pub mod run;
 mod simulate;
 
@@ -24,6 +25,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Optimise a problem with NSGA-II and write the front and history into --out.
     Run(run::RunArgs),
+    /// Run a Zenoh router (what zenohd is, without plugins), e.g. for tests and small setups.
+    Router(router::RouterArgs),
     /// Measure the simulator's and the optimizer's speed and print a table.
     Bench(bench::BenchArgs),
 }
@@ -33,5 +36,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Simulate(args) => simulate::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Run(args) => run::run(args),
+        Command::Router(args) => router::run(args),
     }
 }

@@ -2,22 +2,23 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use common::design::{DesignSpace, SuspensionKind};
+use common::design::SuspensionKind;
 use common::metrics::{ConstraintSpec, Metric};
-use common::problems::{Benchmark, Problem, SuspensionProblem};
-use common::simulate::check_integrator;
+use common::problems::{Benchmark, Diagnostic, ProblemSpec};
+use worker::bus::BusArgs;
 
 use crate::config::{RunConfig, ScenarioFlags, load_config};
-use crate::evaluator::InProcessEvaluator;
+use crate::bus::{BusSettings, ZenohEvaluator, new_run_id};
+use crate::evaluator::{Evaluator, InProcessEvaluator};
 use crate::optimizer::Nsga2Params;
 use crate::run::{optimise, write_results};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy or suspension.
+    /// zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension, or diagnostic (a cheap test problem).
     #[arg(long, default_value = "suspension")]
     problem: String,
     /// Suspension law for `--problem suspension`: passive, active or semi-active.
@@ -61,6 +62,23 @@ pub struct RunArgs {
     /// No progress lines.
     #[arg(long)]
     quiet: bool,
+    #[command(flatten)]
+    bus: BusArgs,
+    /// Evaluate on this process's threads, without Zenoh.
+    #[arg(long, conflicts_with_all = ["connect", "listen"])]
+    direct: bool,
+    /// Shortest lease deadline, ms: a worker that has not answered by then loses its lease.
+    #[arg(long, default_value_t = 2000)]
+    lease_floor_ms: u64,
+    /// Diagnostic problem: variables.
+    #[arg(long, default_value_t = 2, hide = true)]
+    diagnostic_vars: usize,
+    /// Diagnostic problem: CPU time per evaluation, microseconds.
+    #[arg(long, default_value_t = 0.0, hide = true)]
+    diagnostic_busy_us: f64,
+    /// Diagnostic problem: the evaluating process aborts on designs with x1 below this.
+    #[arg(long, hide = true)]
+    diagnostic_abort_below: Option<f64>,
 }
 
 /// The optimizer settings: defaults, overridden by the flags given.
@@ -91,33 +109,60 @@ fn params(args: &RunArgs) -> Nsga2Params {
     p
 }
 
-/// The problem named on the command line.
-pub fn build_problem(name: &str, suspension: &str, config: &RunConfig) -> Result<Box<dyn Problem>> {
-    if let Some(b) = Benchmark::from_name(name) {
-        return Ok(Box::new(b));
+/// The problem named on the command line, as data a worker can rebuild.
+pub fn problem_spec(args: &RunArgs, config: &RunConfig) -> Result<ProblemSpec> {
+    let name = args.problem.as_str();
+    if Benchmark::from_name(name).is_some() {
+        return Ok(ProblemSpec::Benchmark(name.to_string()));
     }
-    if name != "suspension" {
-        bail!(
-            "unknown problem `{name}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy or suspension)"
-        );
+    match name {
+        "suspension" => Ok(ProblemSpec::Suspension {
+            kind: args.suspension.parse::<SuspensionKind>().map_err(anyhow::Error::msg)?,
+            scenario: config.scenario()?,
+            design_space: config.design_space.clone(),
+            objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
+            constraints: ConstraintSpec::paper(),
+        }),
+        "diagnostic" => Ok(ProblemSpec::Diagnostic(Diagnostic {
+            n_vars: args.diagnostic_vars,
+            busy_us: args.diagnostic_busy_us,
+            abort_below: args.diagnostic_abort_below,
+        })),
+        _ => bail!("unknown problem `{name}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic)"),
     }
-    let kind: SuspensionKind = suspension.parse().map_err(anyhow::Error::msg)?;
-    let scenario = config.scenario()?;
-    check_integrator(kind, scenario.sim.integrator).map_err(anyhow::Error::msg)?;
-    Ok(Box::new(SuspensionProblem {
-        space: DesignSpace::new(kind, &config.design_space)?,
-        scenario: scenario.prepare().map_err(anyhow::Error::msg)?,
-        objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
-        constraints: ConstraintSpec::paper(),
-    }))
+}
+
+/// The evaluator the flags ask for: direct threads, or the bus (in-process worker when local).
+fn evaluator(args: &RunArgs, spec: &ProblemSpec, n_vars: usize) -> Result<Box<dyn Evaluator>> {
+    if args.direct {
+        return Ok(Box::new(InProcessEvaluator::new(args.threads)));
+    }
+    let runtime = std::sync::Arc::new(
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("tokio runtime")?,
+    );
+    let session = runtime.block_on(args.bus.open())?;
+    let run = new_run_id();
+    let settings = BusSettings { lease_floor: std::time::Duration::from_millis(args.lease_floor_ms), ..BusSettings::default() };
+    let evaluator = ZenohEvaluator::start(runtime.clone(), session.clone(), run.clone(), spec.clone(), n_vars, settings)?;
+    if args.bus.is_local() {
+        // The in-process mode: a worker loop on the same session, the same code path as a remote one.
+        let options = worker::WorkerOptions { threads: args.threads, once: true, run: Some(run), ..Default::default() };
+        runtime.spawn(async move {
+            if let Err(e) = worker::serve(session, options, std::future::pending::<()>()).await {
+                tracing::error!("in-process worker: {e:#}");
+            }
+        });
+    }
+    Ok(Box::new(evaluator))
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
     let config = load_config(args.config.as_deref(), &args.scenario)?;
     let params = params(&args);
     params.validate().map_err(anyhow::Error::msg)?;
-    let problem = build_problem(&args.problem, &args.suspension, &config)?;
-    let mut evaluator = InProcessEvaluator::new(args.threads);
+    let spec = problem_spec(&args, &config)?;
+    let problem = spec.build().map_err(anyhow::Error::msg)?;
+    let mut evaluator = evaluator(&args, &spec, problem.variable_names().len())?;
     let quiet = args.quiet;
     if !quiet {
         eprintln!(
@@ -126,12 +171,12 @@ pub fn run(args: RunArgs) -> Result<()> {
             params.pop_size,
             params.generations,
             params.seed,
-            crate::evaluator::Evaluator::describe(&evaluator)
+            evaluator.describe()
         );
     }
     let every = (params.generations / 10).max(1) as u32;
     let last = params.generations as u32;
-    let outcome = optimise(problem.as_ref(), params, &mut evaluator, &mut |row| {
+    let outcome = optimise(problem.as_ref(), params, evaluator.as_mut(), &mut |row| {
         if !quiet && (row.generation % every == 0 || row.generation == last || row.generation == 1)
         {
             eprintln!(

@@ -1,0 +1,304 @@
+//! The wire protocol between coordinator and workers: messages, the key space, and the one
+//! encode/decode pair (bincode 2 over serde, with a size limit).
+//!
+//! Work is pulled, not pushed (Zenoh does not balance queries): a worker sends a [`PullRequest`]
+//! to the run's `pull` queryable, carrying the results of its previous lease; the reply (a
+//! [`LeaseReply`], [`WaitReply`] or [`DoneReply`]) acknowledges those results. Every message starts
+//! with a magic number and the protocol version, checked before the body is decoded.
+
+use serde::{Deserialize, Serialize};
+
+use crate::problems::{Evaluation, ProblemSpec};
+
+/// Marks our messages ("SUSP"); bytes that do not start with it are not ours.
+pub const MAGIC: u32 = 0x5355_5350;
+/// Bumped on any incompatible change of a message.
+pub const PROTOCOL_VERSION: u32 = 1;
+/// No message is decoded from more bytes than this.
+pub const MAX_MESSAGE_BYTES: usize = 4 << 20;
+
+/// The key space: one namespace per run, so runs sharing a router never mix.
+pub mod keys {
+    /// Root of every key this project uses.
+    pub const ROOT: &str = "suspension-opt";
+
+    /// Liveliness token of a run's coordinator; its presence announces the run.
+    pub fn coordinator(run: &str) -> String {
+        format!("{ROOT}/{run}/coordinator")
+    }
+
+    /// Matches the coordinator token of every run.
+    pub fn all_coordinators() -> String {
+        format!("{ROOT}/*/coordinator")
+    }
+
+    /// The run id in a coordinator token's key, if it is one.
+    pub fn run_of_coordinator(key: &str) -> Option<&str> {
+        let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
+        let run = rest.strip_suffix("/coordinator")?;
+        super::valid_run_id(run).then_some(run)
+    }
+
+    /// Queryable (coordinator) that hands out work and takes results.
+    pub fn pull(run: &str) -> String {
+        format!("{ROOT}/{run}/pull")
+    }
+
+    /// Queryable (coordinator) with the run's problem.
+    pub fn meta(run: &str) -> String {
+        format!("{ROOT}/{run}/meta")
+    }
+
+    /// Liveliness token of one worker incarnation serving a run.
+    pub fn worker(run: &str, worker: &str) -> String {
+        format!("{ROOT}/{run}/worker/{worker}")
+    }
+
+    /// Matches every worker token of a run.
+    pub fn all_workers(run: &str) -> String {
+        format!("{ROOT}/{run}/worker/*")
+    }
+
+    /// The worker id in a worker token's key.
+    pub fn worker_of(key: &str) -> Option<&str> {
+        key.rsplit_once("/worker/").map(|(_, w)| w)
+    }
+
+    /// Where the coordinator publishes the run's progress as JSON.
+    pub fn status(run: &str) -> String {
+        format!("{ROOT}/{run}/status")
+    }
+}
+
+/// A run id is 32 lowercase hex digits (128 random bits).
+pub fn valid_run_id(run: &str) -> bool {
+    run.len() == 32 && run.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+}
+
+/// One candidate to evaluate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorkItem {
+    pub generation: u32,
+    pub index: u32,
+    pub x: Vec<f64>,
+}
+
+/// The result of one candidate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResultItem {
+    pub generation: u32,
+    pub index: u32,
+    pub evaluation: Evaluation,
+}
+
+/// The results of one lease.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResultBatch {
+    pub lease: u64,
+    pub items: Vec<ResultItem>,
+}
+
+/// A worker asks for work (and hands in its last results).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PullRequest {
+    /// The worker incarnation's id (as in its liveliness token).
+    pub worker: String,
+    /// Evaluation threads the worker has.
+    pub threads: u32,
+    /// Digest of the problem the worker evaluates (from the run's meta).
+    pub problem_digest: u64,
+    /// Wall time per candidate per thread the worker measured, s (0 before it has measured).
+    pub seconds_per_candidate: f64,
+    pub results: Option<ResultBatch>,
+}
+
+/// Work for a worker.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LeaseReply {
+    /// The lease whose results the request carried, now recorded: the worker may forget them.
+    pub acked: Option<u64>,
+    pub lease: u64,
+    pub items: Vec<WorkItem>,
+}
+
+/// Nothing to do now; ask again.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WaitReply {
+    pub acked: Option<u64>,
+    pub retry_after_ms: u32,
+}
+
+/// The run is over.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DoneReply {
+    pub acked: Option<u64>,
+}
+
+/// What a run is: its problem, for workers to build.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunMeta {
+    pub run: String,
+    pub problem: ProblemSpec,
+    pub problem_digest: u64,
+}
+
+/// Every message of the protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Message {
+    Pull(PullRequest),
+    Lease(LeaseReply),
+    Wait(WaitReply),
+    Done(DoneReply),
+    Meta(RunMeta),
+}
+
+impl Message {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Message::Pull(_) => "pull",
+            Message::Lease(_) => "lease",
+            Message::Wait(_) => "wait",
+            Message::Done(_) => "done",
+            Message::Meta(_) => "meta",
+        }
+    }
+}
+
+/// Why bytes are not a message we can use.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("message of {0} bytes is over the {MAX_MESSAGE_BYTES}-byte limit")]
+    TooLarge(usize),
+    #[error("not a message of this protocol (no magic number)")]
+    NotOurs,
+    #[error("protocol version {got}, but this program speaks version {PROTOCOL_VERSION}")]
+    Version { got: u32 },
+    #[error("malformed message: {0}")]
+    Malformed(String),
+}
+
+impl DecodeError {
+    /// A short name per kind of error, for counting.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            DecodeError::TooLarge(_) => "oversized",
+            DecodeError::NotOurs => "foreign",
+            DecodeError::Version { .. } => "version",
+            DecodeError::Malformed(_) => "malformed",
+        }
+    }
+}
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<MAX_MESSAGE_BYTES>()
+}
+
+/// Encodes a message with its header.
+pub fn encode(message: &Message) -> Vec<u8> {
+    bincode::serde::encode_to_vec((MAGIC, PROTOCOL_VERSION, message), config()).expect("messages always encode")
+}
+
+/// Decodes one message: checks size, magic and version first, then the body, then that nothing
+/// trails it.
+pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(DecodeError::TooLarge(bytes.len()));
+    }
+    let ((magic, version), header_len): ((u32, u32), usize) =
+        bincode::serde::decode_from_slice(bytes, config()).map_err(|_| DecodeError::NotOurs)?;
+    if magic != MAGIC {
+        return Err(DecodeError::NotOurs);
+    }
+    if version != PROTOCOL_VERSION {
+        return Err(DecodeError::Version { got: version });
+    }
+    let (message, body_len): (Message, usize) = bincode::serde::decode_from_slice(&bytes[header_len..], config())
+        .map_err(|e| DecodeError::Malformed(e.to_string()))?;
+    if header_len + body_len != bytes.len() {
+        return Err(DecodeError::Malformed(format!("{} trailing bytes", bytes.len() - header_len - body_len)));
+    }
+    Ok(message)
+}
+
+/// A stable 64-bit digest (FNV-1a) of a problem's encoding: workers and coordinator compare it to
+/// be sure they evaluate the same problem.
+pub fn problem_digest(problem: &ProblemSpec) -> u64 {
+    let bytes = bincode::serde::encode_to_vec(problem, config()).expect("problems always encode");
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problems::Scores;
+
+    fn samples() -> Vec<Message> {
+        vec![
+            Message::Pull(PullRequest {
+                worker: "host-1-abc".into(),
+                threads: 2,
+                problem_digest: 42,
+                seconds_per_candidate: 1e-4,
+                results: Some(ResultBatch {
+                    lease: 7,
+                    items: vec![
+                        ResultItem {
+                            generation: 3,
+                            index: 1,
+                            evaluation: Ok(Scores { objectives: vec![1.5, -0.0], constraints: vec![f64::MIN_POSITIVE] }),
+                        },
+                        ResultItem { generation: 3, index: 2, evaluation: Err("simulator failed".into()) },
+                    ],
+                }),
+            }),
+            Message::Lease(LeaseReply { acked: Some(7), lease: 8, items: vec![WorkItem { generation: 3, index: 4, x: vec![0.1, 1e300] }] }),
+            Message::Wait(WaitReply { acked: None, retry_after_ms: 50 }),
+            Message::Done(DoneReply { acked: Some(1) }),
+            Message::Meta(RunMeta {
+                run: "0123456789abcdef0123456789abcdef".into(),
+                problem: ProblemSpec::Benchmark("zdt1".into()),
+                problem_digest: 9,
+            }),
+        ]
+    }
+
+    #[test]
+    fn every_message_round_trips() {
+        for m in samples() {
+            assert_eq!(decode(&encode(&m)).unwrap(), m, "{}", m.kind());
+        }
+    }
+
+    #[test]
+    fn bad_bytes_are_classified_never_panic() {
+        assert_eq!(decode(&[]).unwrap_err().kind(), "foreign");
+        assert_eq!(decode(b"hello world, not ours").unwrap_err().kind(), "foreign");
+        assert_eq!(decode(&vec![0u8; MAX_MESSAGE_BYTES + 1]).unwrap_err().kind(), "oversized");
+        let other_version = bincode::serde::encode_to_vec((MAGIC, 99u32, &samples()[2]), config()).unwrap();
+        let err = decode(&other_version).unwrap_err();
+        assert_eq!(err.kind(), "version");
+        assert!(err.to_string().contains("version 99") && err.to_string().contains("version 1"));
+        for m in samples() {
+            let bytes = encode(&m);
+            for cut in [bytes.len() - 1, bytes.len() / 2, 9] {
+                assert!(decode(&bytes[..cut]).is_err(), "{} truncated at {cut}", m.kind());
+            }
+            let mut longer = bytes.clone();
+            longer.push(0);
+            assert_eq!(decode(&longer).unwrap_err().kind(), "malformed");
+        }
+        // a length field claiming more than the limit is refused without allocating it
+        let mut huge = bincode::serde::encode_to_vec((MAGIC, PROTOCOL_VERSION), config()).unwrap();
+        huge.extend([4u8, 251, 255, 255, 255, 255]);
+        assert!(decode(&huge).is_err());
+    }
+
+    #[test]
+    fn keys_name_one_run() {
+        let run = "0123456789abcdef0123456789abcdef";
+        assert_eq!(keys::run_of_coordinator(&keys::coordinator(run)), Some(run));
+        assert_eq!(keys::run_of_coordinator("suspension-opt/not-a-run/coordinator"), None);
+        assert_eq!(keys::worker_of(&keys::worker(run, "h-1-2")), Some("h-1-2"));
+        assert!(!valid_run_id("0123"));
+    }
+}

@@ -1,0 +1,37 @@
+//! `coordinator router`: a Zenoh router in this process, until Ctrl-C or SIGTERM.
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+#[derive(Args, Debug)]
+pub struct RouterArgs {
+    /// Endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7447.
+    #[arg(long = "listen", value_name = "ENDPOINT", required = true)]
+    listen: Vec<String>,
+    /// A Zenoh configuration file (json5); --listen overrides its endpoints.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    zenoh_config: Option<std::path::PathBuf>,
+}
+
+pub fn run(args: RouterArgs) -> Result<()> {
+    let mut config = match &args.zenoh_config {
+        Some(p) => zenoh::Config::from_file(p).map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", p.display()))?,
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"));
+    set(&mut config, "mode", "\"router\"")?;
+    set(&mut config, "listen/endpoints", &serde_json::to_string(&args.listen)?)?;
+    set(&mut config, "scouting/multicast/enabled", "false")?;
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("tokio runtime")?;
+    runtime.block_on(async {
+        let session = zenoh::open(config).await.map_err(|e| anyhow::anyhow!("cannot start the router: {e}"))?;
+        tracing::info!("router listening on {}", args.listen.join(", "));
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+        let _ = session.close().await;
+        anyhow::Ok(())
+    })
+}
