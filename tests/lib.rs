@@ -10,10 +10,6 @@ pub fn binary(name: &str) -> PathBuf {
         dir.pop();
     }
     let path = dir.join(name);
-    assert!(
-        path.exists(),
-        "{} is not built; run the tests with `cargo test --workspace`",
-        path.display()
-    );
+    assert!(path.exists(), "{} is not built; run the tests with `cargo test --workspace`", path.display());
     path
 }

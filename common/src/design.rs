@@ -48,9 +48,7 @@ impl std::str::FromStr for SuspensionKind {
         Self::ALL
             .into_iter()
             .find(|k| k.name() == s)
-            .ok_or_else(|| {
-                format!("unknown suspension `{s}` (expected passive, active or semi-active)")
-            })
+            .ok_or_else(|| format!("unknown suspension `{s}` (expected passive, active or semi-active)"))
     }
 }
 
@@ -139,11 +137,7 @@ impl SuspensionDesign {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DesignError {
     #[error("unknown design variable `{name}`; the {kind} design has: {valid}")]
-    UnknownVariable {
-        name: String,
-        kind: SuspensionKind,
-        valid: String,
-    },
+    UnknownVariable { name: String, kind: SuspensionKind, valid: String },
     #[error("missing design variable(s): {0}")]
     Missing(String),
     #[error("design variable `{0}` is given twice")]
@@ -153,23 +147,11 @@ pub enum DesignError {
     #[error("design variable `{name}` is {value}: values must be finite")]
     NotFinite { name: String, value: f64 },
     #[error("design variable `{name}` = {value} is below its lower bound {lower}")]
-    BelowLower {
-        name: String,
-        value: f64,
-        lower: f64,
-    },
+    BelowLower { name: String, value: f64, lower: f64 },
     #[error("design variable `{name}` = {value} is above its upper bound {upper}")]
-    AboveUpper {
-        name: String,
-        value: f64,
-        upper: f64,
-    },
+    AboveUpper { name: String, value: f64, upper: f64 },
     #[error("bounds of `{name}`: lower {lower} must be finite and below upper {upper}")]
-    BadBounds {
-        name: String,
-        lower: f64,
-        upper: f64,
-    },
+    BadBounds { name: String, lower: f64, upper: f64 },
     #[error("`{0}` is not of the form name=value")]
     Syntax(String),
     #[error("expected {expected} design values, got {got}")]
@@ -211,9 +193,7 @@ impl DesignSpace {
         // (variable name, axle name for default bounds, what it sets)
         let mut spec: Vec<(String, &str, Vec<Target>)> = Vec::new();
         let axles: [(&str, [usize; 2]); 2] = [("front", [0, 1]), ("rear", [2, 3])];
-        let per_axle = |prefix: &str,
-                        make: fn(usize) -> Target,
-                        spec: &mut Vec<(String, &str, Vec<Target>)>| {
+        let per_axle = |prefix: &str, make: fn(usize) -> Target, spec: &mut Vec<(String, &str, Vec<Target>)>| {
             for (axle, corners) in axles {
                 let axle_name: &'static str = match (prefix, axle) {
                     ("k", "front") => "k_front",
@@ -224,18 +204,12 @@ impl DesignSpace {
                     _ => "g_rear",
                 };
                 match config.layout {
-                    CornerLayout::Symmetric => spec.push((
-                        axle_name.to_string(),
-                        axle_name,
-                        corners.iter().map(|&i| make(i)).collect(),
-                    )),
+                    CornerLayout::Symmetric => {
+                        spec.push((axle_name.to_string(), axle_name, corners.iter().map(|&i| make(i)).collect()))
+                    }
                     CornerLayout::PerCorner => {
                         for i in corners {
-                            spec.push((
-                                format!("{prefix}_{}", crate::vehicle::CORNERS[i]),
-                                axle_name,
-                                vec![make(i)],
-                            ));
+                            spec.push((format!("{prefix}_{}", crate::vehicle::CORNERS[i]), axle_name, vec![make(i)]));
                         }
                     }
                 }
@@ -257,14 +231,10 @@ impl DesignSpace {
 
         let names: Vec<&str> = spec.iter().map(|(n, _, _)| n.as_str()).collect();
         for name in config.bounds.keys() {
-            let is_axle_alias = config.layout == CornerLayout::PerCorner
-                && spec.iter().any(|(_, axle, _)| axle == name);
+            let is_axle_alias =
+                config.layout == CornerLayout::PerCorner && spec.iter().any(|(_, axle, _)| axle == name);
             if !names.contains(&name.as_str()) && !is_axle_alias {
-                return Err(DesignError::UnknownVariable {
-                    name: name.clone(),
-                    kind,
-                    valid: names.join(" "),
-                });
+                return Err(DesignError::UnknownVariable { name: name.clone(), kind, valid: names.join(" ") });
             }
         }
         let mut variables = Vec::with_capacity(spec.len());
@@ -282,12 +252,7 @@ impl DesignSpace {
             variables.push(DesignVariable { name, lower, upper });
             targets.push(target);
         }
-        Ok(Self {
-            kind,
-            layout: config.layout,
-            variables,
-            targets,
-        })
+        Ok(Self { kind, layout: config.layout, variables, targets })
     }
 
     pub fn kind(&self) -> SuspensionKind {
@@ -318,18 +283,10 @@ impl DesignSpace {
             return Err(DesignError::NotFinite { name, value });
         }
         if value < var.lower {
-            return Err(DesignError::BelowLower {
-                name,
-                value,
-                lower: var.lower,
-            });
+            return Err(DesignError::BelowLower { name, value, lower: var.lower });
         }
         if value > var.upper {
-            return Err(DesignError::AboveUpper {
-                name,
-                value,
-                upper: var.upper,
-            });
+            return Err(DesignError::AboveUpper { name, value, upper: var.upper });
         }
         Ok(())
     }
@@ -337,29 +294,17 @@ impl DesignSpace {
     /// Checks a whole design vector: its length, and every value finite and within bounds.
     pub fn validate(&self, x: &[f64]) -> Result<(), DesignError> {
         if x.len() != self.n_vars() {
-            return Err(DesignError::WrongLength {
-                expected: self.n_vars(),
-                got: x.len(),
-            });
+            return Err(DesignError::WrongLength { expected: self.n_vars(), got: x.len() });
         }
-        x.iter()
-            .enumerate()
-            .try_for_each(|(i, &v)| self.check(i, v))
+        x.iter().enumerate().try_for_each(|(i, &v)| self.check(i, v))
     }
 
     /// Decodes a design vector (in the order of [`Self::variables`]) into physical values.
     /// The vector is not bounds-checked here: call [`Self::validate`] on untrusted input.
     pub fn decode(&self, x: &[f64]) -> SuspensionDesign {
         assert_eq!(x.len(), self.n_vars(), "design vector length");
-        let mut d = SuspensionDesign {
-            k: [0.0; 4],
-            c: [0.0; 4],
-            g: [0.0; 4],
-            k_seat: 0.0,
-            c_seat: 0.0,
-            r_x: 0.0,
-            r_y: 0.0,
-        };
+        let mut d =
+            SuspensionDesign { k: [0.0; 4], c: [0.0; 4], g: [0.0; 4], k_seat: 0.0, c_seat: 0.0, r_x: 0.0, r_y: 0.0 };
         for (value, targets) in x.iter().zip(&self.targets) {
             for target in targets {
                 match *target {
@@ -380,41 +325,25 @@ impl DesignSpace {
     pub fn parse_assignments(&self, text: &str) -> Result<Vec<f64>, DesignError> {
         let mut values: Vec<Option<f64>> = vec![None; self.n_vars()];
         for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-            let (name, value_text) = item
-                .split_once('=')
-                .ok_or_else(|| DesignError::Syntax(item.to_string()))?;
+            let (name, value_text) = item.split_once('=').ok_or_else(|| DesignError::Syntax(item.to_string()))?;
             let (name, value_text) = (name.trim(), value_text.trim());
-            let index = self
-                .variables
-                .iter()
-                .position(|v| v.name == name)
-                .ok_or_else(|| DesignError::UnknownVariable {
-                    name: name.to_string(),
-                    kind: self.kind,
-                    valid: self.names().join(" "),
-                })?;
-            let value: f64 = value_text.parse().map_err(|_| DesignError::NotANumber {
-                name: name.to_string(),
-                text: value_text.to_string(),
+            let index = self.variables.iter().position(|v| v.name == name).ok_or_else(|| {
+                DesignError::UnknownVariable { name: name.to_string(), kind: self.kind, valid: self.names().join(" ") }
             })?;
+            let value: f64 = value_text
+                .parse()
+                .map_err(|_| DesignError::NotANumber { name: name.to_string(), text: value_text.to_string() })?;
             self.check(index, value)?;
             if values[index].replace(value).is_some() {
                 return Err(DesignError::Duplicate(name.to_string()));
             }
         }
-        let missing: Vec<&str> = values
-            .iter()
-            .zip(&self.variables)
-            .filter(|(v, _)| v.is_none())
-            .map(|(_, var)| var.name.as_str())
-            .collect();
+        let missing: Vec<&str> =
+            values.iter().zip(&self.variables).filter(|(v, _)| v.is_none()).map(|(_, var)| var.name.as_str()).collect();
         if !missing.is_empty() {
             return Err(DesignError::Missing(missing.join(", ")));
         }
-        Ok(values
-            .into_iter()
-            .map(|v| v.expect("checked above"))
-            .collect())
+        Ok(values.into_iter().map(|v| v.expect("checked above")).collect())
     }
 }
 
@@ -427,36 +356,23 @@ mod tests {
         let space = DesignSpace::paper(SuspensionKind::Active);
         assert_eq!(
             space.names(),
-            [
-                "k_front", "c_front", "k_rear", "c_rear", "k_seat", "c_seat", "r_x", "r_y",
-                "g_front", "g_rear"
-            ]
+            ["k_front", "c_front", "k_rear", "c_rear", "k_seat", "c_seat", "r_x", "r_y", "g_front", "g_rear"]
         );
         assert_eq!(DesignSpace::paper(SuspensionKind::Passive).n_vars(), 8);
     }
 
     #[test]
     fn per_corner_has_one_value_per_corner() {
-        let config = DesignSpaceConfig {
-            layout: CornerLayout::PerCorner,
-            ..Default::default()
-        };
+        let config = DesignSpaceConfig { layout: CornerLayout::PerCorner, ..Default::default() };
         let space = DesignSpace::new(SuspensionKind::SemiActive, &config).unwrap();
         assert_eq!(space.n_vars(), 16);
-        let x: Vec<f64> = space
-            .variables()
-            .iter()
-            .map(|v| 0.5 * (v.lower + v.upper))
-            .collect();
+        let x: Vec<f64> = space.variables().iter().map(|v| 0.5 * (v.lower + v.upper)).collect();
         let mut y = x.clone();
         let k12 = space.names().iter().position(|n| *n == "k_12").unwrap();
         y[k12] = 14_000.0;
         let d = space.decode(&y);
         assert_eq!(d.k[1], 14_000.0);
-        assert_eq!(
-            d.k[0],
-            x[space.names().iter().position(|n| *n == "k_11").unwrap()]
-        );
+        assert_eq!(d.k[0], x[space.names().iter().position(|n| *n == "k_11").unwrap()]);
     }
 
     #[test]
@@ -471,10 +387,7 @@ mod tests {
         assert!(err(&good.replace("r_x=0.35", "r_x=NaN")).contains("must be finite"));
         assert!(err(&good.replace("r_x=0.35", "r_x=inf")).contains("must be finite"));
         assert!(err(&good.replace("r_y=0.45", "r_y=0.1")).contains("below its lower bound 0.2"));
-        assert!(
-            err(&good.replace("k_seat=100000", "k_seat=2e5"))
-                .contains("above its upper bound 150000")
-        );
+        assert!(err(&good.replace("k_seat=100000", "k_seat=2e5")).contains("above its upper bound 150000"));
         assert!(err(&good.replace("c_rear=1250", "c_rear=soft")).contains("not a number"));
         assert!(err(&format!("{good},r_x=0.3")).contains("given twice"));
     }
@@ -486,17 +399,10 @@ mod tests {
         let space = DesignSpace::new(SuspensionKind::Active, &config).unwrap();
         assert_eq!(space.variables()[8].upper, 8000.0);
         config.bounds.insert("g_rear".into(), [10.0, 5.0]);
-        assert!(matches!(
-            DesignSpace::new(SuspensionKind::Active, &config),
-            Err(DesignError::BadBounds { .. })
-        ));
+        assert!(matches!(DesignSpace::new(SuspensionKind::Active, &config), Err(DesignError::BadBounds { .. })));
         let mut config = DesignSpaceConfig::default();
         config.bounds.insert("g_front".into(), [0.0, 1.0]);
         let err = DesignSpace::new(SuspensionKind::Passive, &config).unwrap_err();
-        assert!(
-            err.to_string()
-                .contains("unknown design variable `g_front`"),
-            "{err}"
-        );
+        assert!(err.to_string().contains("unknown design variable `g_front`"), "{err}");
     }
 }

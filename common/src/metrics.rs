@@ -24,45 +24,17 @@ const TABLE: &[(&str, &str, Source)] = &[
     ("max_body_acc", "m/s^2", Source::Peak(channel::BODY_ACC)),
     ("max_pitch_acc", "rad/s^2", Source::Peak(channel::PITCH_ACC)),
     ("max_pitch", "rad", Source::Peak(channel::PITCH)),
-    (
-        "max_suspension_deflection",
-        "m",
-        Source::LargestPeak(&channel::SUSPENSION),
-    ),
-    (
-        "max_tyre_deflection",
-        "m",
-        Source::LargestPeak(&channel::TYRE),
-    ),
-    (
-        "max_susp_defl_11",
-        "m",
-        Source::Peak(channel::SUSPENSION[0]),
-    ),
-    (
-        "max_susp_defl_12",
-        "m",
-        Source::Peak(channel::SUSPENSION[1]),
-    ),
-    (
-        "max_susp_defl_21",
-        "m",
-        Source::Peak(channel::SUSPENSION[2]),
-    ),
-    (
-        "max_susp_defl_22",
-        "m",
-        Source::Peak(channel::SUSPENSION[3]),
-    ),
+    ("max_suspension_deflection", "m", Source::LargestPeak(&channel::SUSPENSION)),
+    ("max_tyre_deflection", "m", Source::LargestPeak(&channel::TYRE)),
+    ("max_susp_defl_11", "m", Source::Peak(channel::SUSPENSION[0])),
+    ("max_susp_defl_12", "m", Source::Peak(channel::SUSPENSION[1])),
+    ("max_susp_defl_21", "m", Source::Peak(channel::SUSPENSION[2])),
+    ("max_susp_defl_22", "m", Source::Peak(channel::SUSPENSION[3])),
     ("max_tyre_defl_11", "m", Source::Peak(channel::TYRE[0])),
     ("max_tyre_defl_12", "m", Source::Peak(channel::TYRE[1])),
     ("max_tyre_defl_21", "m", Source::Peak(channel::TYRE[2])),
     ("max_tyre_defl_22", "m", Source::Peak(channel::TYRE[3])),
-    (
-        "max_actuator_power",
-        "W",
-        Source::Peak(channel::ACTUATOR_POWER),
-    ),
+    ("max_actuator_power", "W", Source::Peak(channel::ACTUATOR_POWER)),
 ];
 
 impl Metric {
@@ -86,10 +58,7 @@ impl Metric {
     pub fn from_name(name: &str) -> Result<Metric, String> {
         Self::all().find(|m| m.name() == name).ok_or_else(|| {
             let names: Vec<&str> = Self::all().map(Metric::name).collect();
-            format!(
-                "unknown metric `{name}`; known metrics: {}",
-                names.join(", ")
-            )
+            format!("unknown metric `{name}`; known metrics: {}", names.join(", "))
         })
     }
 
@@ -97,16 +66,10 @@ impl Metric {
         match TABLE[self.0].2 {
             Source::Peak(c) => response.peaks[c],
             Source::LargestPeak(cs) => {
-                cs.iter()
-                    .map(|&c| response.peaks[c])
-                    .fold(f64::NEG_INFINITY, |a, b| {
-                        // NaN-propagating max: a failed run must not look feasible.
-                        if a.is_nan() || b.is_nan() {
-                            f64::NAN
-                        } else {
-                            a.max(b)
-                        }
-                    })
+                cs.iter().map(|&c| response.peaks[c]).fold(f64::NEG_INFINITY, |a, b| {
+                    // NaN-propagating max: a failed run must not look feasible.
+                    if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }
+                })
             }
         }
     }
@@ -138,11 +101,7 @@ impl ConstraintSpec {
     /// The paper's two constraints: tyre deflection <= 0.05 m, suspension travel <= 0.127 m.
     pub fn paper() -> Vec<ConstraintSpec> {
         vec![
-            ConstraintSpec {
-                name: "tyre_deflection".into(),
-                metric: Metric::MAX_TYRE_DEFLECTION,
-                limit: 0.05,
-            },
+            ConstraintSpec { name: "tyre_deflection".into(), metric: Metric::MAX_TYRE_DEFLECTION, limit: 0.05 },
             ConstraintSpec {
                 name: "suspension_travel".into(),
                 metric: Metric::MAX_SUSPENSION_DEFLECTION,

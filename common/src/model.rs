@@ -105,15 +105,7 @@ impl FullCarModel {
         let outer = w * w.transpose();
         stiffness += outer * design.k_seat;
         damping += outer * design.c_seat;
-        Self {
-            mass,
-            damping,
-            stiffness,
-            road_input,
-            actuator_input,
-            corner_rows,
-            gains: design.g,
-        }
+        Self { mass, damping, stiffness, road_input, actuator_input, corner_rows, gains: design.g }
     }
 
     /// Velocity-feedback matrix of the closed loop: C for passive, C - B_a G E for skyhook.
@@ -133,15 +125,11 @@ impl FullCarModel {
     pub fn state_space(&self, kind: SuspensionKind) -> (Mat16, Mat16x4) {
         let m_inv = Mat8::from_diagonal(&self.mass.diagonal().map(|m| 1.0 / m));
         let mut a = Mat16::zeros();
-        a.fixed_view_mut::<N_DOF, N_DOF>(0, N_DOF)
-            .copy_from(&Mat8::identity());
-        a.fixed_view_mut::<N_DOF, N_DOF>(N_DOF, 0)
-            .copy_from(&(-m_inv * self.stiffness));
-        a.fixed_view_mut::<N_DOF, N_DOF>(N_DOF, N_DOF)
-            .copy_from(&(-m_inv * self.closed_loop_damping(kind)));
+        a.fixed_view_mut::<N_DOF, N_DOF>(0, N_DOF).copy_from(&Mat8::identity());
+        a.fixed_view_mut::<N_DOF, N_DOF>(N_DOF, 0).copy_from(&(-m_inv * self.stiffness));
+        a.fixed_view_mut::<N_DOF, N_DOF>(N_DOF, N_DOF).copy_from(&(-m_inv * self.closed_loop_damping(kind)));
         let mut b = Mat16x4::zeros();
-        b.fixed_view_mut::<N_DOF, N_CORNERS>(N_DOF, 0)
-            .copy_from(&(m_inv * self.road_input));
+        b.fixed_view_mut::<N_DOF, N_CORNERS>(N_DOF, 0).copy_from(&(m_inv * self.road_input));
         (a, b)
     }
 
@@ -154,10 +142,7 @@ impl FullCarModel {
         let mut modes: Vec<(f64, Vec8)> = (0..N_DOF)
             .map(|i| {
                 let omega = eig.eigenvalues[i].max(0.0).sqrt();
-                (
-                    omega / (2.0 * std::f64::consts::PI),
-                    m_inv_sqrt * eig.eigenvectors.column(i),
-                )
+                (omega / (2.0 * std::f64::consts::PI), m_inv_sqrt * eig.eigenvectors.column(i))
             })
             .collect();
         modes.sort_by(|a, b| a.0.total_cmp(&b.0));

@@ -56,10 +56,7 @@ fn check_vector(x: &[f64], n: usize) -> Result<(), String> {
 /// Scores from plain values, refusing non-finite results.
 fn finite_scores(objectives: Vec<f64>, constraints: Vec<f64>) -> Evaluation {
     if objectives.iter().chain(&constraints).all(|v| v.is_finite()) {
-        Ok(Scores {
-            objectives,
-            constraints,
-        })
+        Ok(Scores { objectives, constraints })
     } else {
         Err("evaluation produced a non-finite value".into())
     }
@@ -78,15 +75,7 @@ pub enum Benchmark {
 }
 
 impl Benchmark {
-    pub const ALL: [Benchmark; 7] = [
-        Self::Zdt1,
-        Self::Zdt2,
-        Self::Zdt3,
-        Self::Zdt4,
-        Self::Zdt6,
-        Self::Bnh,
-        Self::Osy,
-    ];
+    pub const ALL: [Benchmark; 7] = [Self::Zdt1, Self::Zdt2, Self::Zdt3, Self::Zdt4, Self::Zdt6, Self::Bnh, Self::Osy];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -134,10 +123,7 @@ impl Benchmark {
                 let f1 = x[0];
                 let g = 1.0
                     + 10.0 * (n - 1.0)
-                    + x[1..]
-                        .iter()
-                        .map(|xi| xi * xi - 10.0 * libm::cos(4.0 * PI * xi))
-                        .sum::<f64>();
+                    + x[1..].iter().map(|xi| xi * xi - 10.0 * libm::cos(4.0 * PI * xi)).sum::<f64>();
                 (vec![f1, g * (1.0 - (f1 / g).sqrt())], vec![])
             }
             Self::Zdt6 => {
@@ -147,10 +133,7 @@ impl Benchmark {
             }
             Self::Bnh => {
                 let (a, b) = (x[0], x[1]);
-                let f = vec![
-                    4.0 * a * a + 4.0 * b * b,
-                    (a - 5.0).powi(2) + (b - 5.0).powi(2),
-                ];
+                let f = vec![4.0 * a * a + 4.0 * b * b, (a - 5.0).powi(2) + (b - 5.0).powi(2)];
                 // Constraints scaled to comparable magnitudes, as in pymoo (same feasible set).
                 let g = vec![
                     ((a - 5.0).powi(2) + b * b - 25.0) / 25.0,
@@ -208,18 +191,9 @@ impl Problem for Benchmark {
     fn bounds(&self) -> Vec<(f64, f64)> {
         match self {
             Self::Zdt1 | Self::Zdt2 | Self::Zdt3 | Self::Zdt6 => vec![(0.0, 1.0); self.n_vars()],
-            Self::Zdt4 => std::iter::once((0.0, 1.0))
-                .chain(std::iter::repeat_n((-5.0, 5.0), 9))
-                .collect(),
+            Self::Zdt4 => std::iter::once((0.0, 1.0)).chain(std::iter::repeat_n((-5.0, 5.0), 9)).collect(),
             Self::Bnh => vec![(0.0, 5.0), (0.0, 3.0)],
-            Self::Osy => vec![
-                (0.0, 10.0),
-                (0.0, 10.0),
-                (1.0, 5.0),
-                (0.0, 6.0),
-                (1.0, 5.0),
-                (0.0, 10.0),
-            ],
+            Self::Osy => vec![(0.0, 10.0), (0.0, 10.0), (1.0, 5.0), (0.0, 6.0), (1.0, 5.0), (0.0, 10.0)],
         }
     }
 
@@ -261,27 +235,16 @@ impl Problem for Benchmark {
     fn pareto_front(&self) -> Option<Vec<Vec<f64>>> {
         const N: usize = 100_001;
         Some(match self {
-            Self::Zdt1 | Self::Zdt4 => linspace(0.0, 1.0, N)
-                .map(|f| vec![f, 1.0 - f.sqrt()])
-                .collect(),
-            Self::Zdt2 => linspace(0.0, 1.0, N)
-                .map(|f| vec![f, 1.0 - f * f])
-                .collect(),
+            Self::Zdt1 | Self::Zdt4 => linspace(0.0, 1.0, N).map(|f| vec![f, 1.0 - f.sqrt()]).collect(),
+            Self::Zdt2 => linspace(0.0, 1.0, N).map(|f| vec![f, 1.0 - f * f]).collect(),
             Self::Zdt3 => non_dominated_2d(
                 linspace(0.0, 1.0, N)
-                    .map(|f| {
-                        vec![
-                            f,
-                            1.0 - f.sqrt() - f * libm::sin(10.0 * std::f64::consts::PI * f),
-                        ]
-                    })
+                    .map(|f| vec![f, 1.0 - f.sqrt() - f * libm::sin(10.0 * std::f64::consts::PI * f)])
                     .collect(),
             ),
             Self::Zdt6 => {
                 let f_min = 0.280_775_319_1;
-                linspace(f_min, 1.0, N)
-                    .map(|f| vec![f, 1.0 - f * f])
-                    .collect()
+                linspace(f_min, 1.0, N).map(|f| vec![f, 1.0 - f * f]).collect()
             }
             Self::Bnh => {
                 let mut x: Vec<[f64; 2]> = linspace(0.0, 3.0, 60_001).map(|v| [v, v]).collect();
@@ -294,9 +257,7 @@ impl Problem for Benchmark {
                 let mut x: Vec<[f64; 6]> = Vec::new();
                 x.extend(linspace(1.0, 5.0, m).map(|x3| [5.0, 1.0, x3, 0.0, 5.0, 0.0]));
                 x.extend(linspace(1.0, 5.0, m).map(|x3| [5.0, 1.0, x3, 0.0, 1.0, 0.0]));
-                x.extend(
-                    linspace(4.056, 5.0, m).map(|x1| [x1, (x1 - 2.0) / 3.0, 1.0, 0.0, 1.0, 0.0]),
-                );
+                x.extend(linspace(4.056, 5.0, m).map(|x1| [x1, (x1 - 2.0) / 3.0, 1.0, 0.0, 1.0, 0.0]));
                 x.extend(linspace(1.0, 3.732, m).map(|x3| [0.0, 2.0, x3, 0.0, 1.0, 0.0]));
                 x.extend(linspace(0.0, 1.0, m).map(|x1| [x1, 2.0 - x1, 1.0, 0.0, 1.0, 0.0]));
                 non_dominated_2d(x.iter().map(|x| self.evaluate(x).0).collect())
@@ -335,18 +296,11 @@ impl Problem for SuspensionProblem {
     }
 
     fn bounds(&self) -> Vec<(f64, f64)> {
-        self.space
-            .variables()
-            .iter()
-            .map(|v| (v.lower, v.upper))
-            .collect()
+        self.space.variables().iter().map(|v| (v.lower, v.upper)).collect()
     }
 
     fn objective_names(&self) -> Vec<String> {
-        self.objectives
-            .iter()
-            .map(|m| m.name().to_string())
-            .collect()
+        self.objectives.iter().map(|m| m.name().to_string()).collect()
     }
 
     fn constraint_names(&self) -> Vec<String> {
@@ -354,16 +308,10 @@ impl Problem for SuspensionProblem {
     }
 
     fn evaluate_batch(&self, xs: &[Vec<f64>]) -> Vec<Evaluation> {
-        let checked: Vec<Result<(), String>> = xs
-            .iter()
-            .map(|x| self.space.validate(x).map_err(|e| e.to_string()))
-            .collect();
-        let designs: Vec<_> = xs
-            .iter()
-            .zip(&checked)
-            .filter(|(_, ok)| ok.is_ok())
-            .map(|(x, _)| self.space.decode(x))
-            .collect();
+        let checked: Vec<Result<(), String>> =
+            xs.iter().map(|x| self.space.validate(x).map_err(|e| e.to_string())).collect();
+        let designs: Vec<_> =
+            xs.iter().zip(&checked).filter(|(_, ok)| ok.is_ok()).map(|(x, _)| self.space.decode(x)).collect();
         let mut responses = simulate_batch(&self.scenario, self.space.kind(), &designs).into_iter();
         checked
             .into_iter()
@@ -398,9 +346,9 @@ pub enum ProblemSpec {
 impl ProblemSpec {
     pub fn build(&self) -> Result<Box<dyn Problem>, String> {
         match self {
-            ProblemSpec::Benchmark(name) => {
-                Benchmark::from_name(name).map(|b| Box::new(b) as Box<dyn Problem>).ok_or_else(|| format!("unknown benchmark `{name}`"))
-            }
+            ProblemSpec::Benchmark(name) => Benchmark::from_name(name)
+                .map(|b| Box::new(b) as Box<dyn Problem>)
+                .ok_or_else(|| format!("unknown benchmark `{name}`")),
             ProblemSpec::Suspension { kind, scenario, design_space, objectives, constraints } => {
                 check_integrator(*kind, scenario.sim.integrator)?;
                 if objectives.is_empty() {
@@ -484,9 +432,7 @@ mod tests {
     #[test]
     fn benchmark_fronts_lie_on_their_problems() {
         // a point of each front is reachable: evaluate the known optimal x and compare
-        let x: Vec<f64> = std::iter::once(0.25)
-            .chain(std::iter::repeat_n(0.0, 29))
-            .collect();
+        let x: Vec<f64> = std::iter::once(0.25).chain(std::iter::repeat_n(0.0, 29)).collect();
         assert_eq!(Benchmark::Zdt1.evaluate(&x).0, vec![0.25, 0.5]);
         let (f, g) = Benchmark::Osy.evaluate(&[5.0, 1.0, 5.0, 0.0, 5.0, 0.0]);
         assert_eq!(f, vec![-274.0, 76.0]);
@@ -496,18 +442,12 @@ mod tests {
         let (f1_min, f2_max) = (front[0][0], front[0][1]);
         assert!((f1_min + 274.0).abs() < 1e-9 && (f2_max - 76.0).abs() < 1e-9);
         let last = front.last().unwrap();
-        assert!(
-            (last[0] + 42.0).abs() < 1e-9 && (last[1] - 4.0).abs() < 1e-9,
-            "{last:?}"
-        );
+        assert!((last[0] + 42.0).abs() < 1e-9 && (last[1] - 4.0).abs() < 1e-9, "{last:?}");
     }
 
     #[test]
     fn suspension_problem_refuses_bad_vectors_and_scores_good_ones() {
-        let p = SuspensionProblem::paper(
-            SuspensionKind::Passive,
-            Scenario::default().prepare().unwrap(),
-        );
+        let p = SuspensionProblem::paper(SuspensionKind::Passive, Scenario::default().prepare().unwrap());
         let good: Vec<f64> = p.bounds().iter().map(|(l, u)| 0.5 * (l + u)).collect();
         let mut nan = good.clone();
         nan[2] = f64::NAN;

@@ -245,13 +245,20 @@ mod tests {
                         ResultItem {
                             generation: 3,
                             index: 1,
-                            evaluation: Ok(Scores { objectives: vec![1.5, -0.0], constraints: vec![f64::MIN_POSITIVE] }),
+                            evaluation: Ok(Scores {
+                                objectives: vec![1.5, -0.0],
+                                constraints: vec![f64::MIN_POSITIVE],
+                            }),
                         },
                         ResultItem { generation: 3, index: 2, evaluation: Err("simulator failed".into()) },
                     ],
                 }),
             }),
-            Message::Lease(LeaseReply { acked: Some(7), lease: 8, items: vec![WorkItem { generation: 3, index: 4, x: vec![0.1, 1e300] }] }),
+            Message::Lease(LeaseReply {
+                acked: Some(7),
+                lease: 8,
+                items: vec![WorkItem { generation: 3, index: 4, x: vec![0.1, 1e300] }],
+            }),
             Message::Wait(WaitReply { acked: None, retry_after_ms: 50 }),
             Message::Done(DoneReply { acked: Some(1) }),
             Message::Meta(RunMeta {

@@ -21,11 +21,7 @@ pub struct Bump {
 
 impl Bump {
     pub fn new(height_m: f64, length_m: f64, start_m: f64) -> Self {
-        Self {
-            height_m,
-            length_m,
-            start_m,
-        }
+        Self { height_m, length_m, start_m }
     }
 
     fn height_at(&self, x_m: f64) -> f64 {
@@ -81,15 +77,10 @@ impl RoadProfile {
         for (track, bumps) in [("left", &self.left), ("right", &self.right)] {
             for (i, b) in bumps.iter().enumerate() {
                 if !(b.height_m.is_finite() && b.start_m.is_finite()) {
-                    return Err(format!(
-                        "road {track}[{i}]: height_m and start_m must be finite"
-                    ));
+                    return Err(format!("road {track}[{i}]: height_m and start_m must be finite"));
                 }
                 if !(b.length_m.is_finite() && b.length_m > 0.0) {
-                    return Err(format!(
-                        "road {track}[{i}]: length_m must be > 0, got {}",
-                        b.length_m
-                    ));
+                    return Err(format!("road {track}[{i}]: length_m must be > 0, got {}", b.length_m));
                 }
             }
         }
@@ -103,12 +94,7 @@ impl RoadProfile {
     }
 
     /// Road heights under the four wheels (11, 12, 21, 22) at time `t_s`.
-    pub fn wheel_heights(
-        &self,
-        vehicle: &VehicleParams,
-        speed_mps: f64,
-        t_s: f64,
-    ) -> [f64; N_CORNERS] {
+    pub fn wheel_heights(&self, vehicle: &VehicleParams, speed_mps: f64, t_s: f64) -> [f64; N_CORNERS] {
         let front = speed_mps * t_s;
         let rear = front - vehicle.wheelbase_m();
         [

@@ -76,11 +76,7 @@ pub struct SimSettings {
 
 impl Default for SimSettings {
     fn default() -> Self {
-        Self {
-            t_end_s: 5.0,
-            dt_s: 1e-3,
-            integrator: Integrator::Rk4,
-        }
+        Self { t_end_s: 5.0, dt_s: 1e-3, integrator: Integrator::Rk4 }
     }
 }
 
@@ -110,24 +106,16 @@ impl Scenario {
         self.road.validate()?;
         let SimSettings { t_end_s, dt_s, .. } = self.sim;
         if !(self.speed_mps.is_finite() && self.speed_mps > 0.0) {
-            return Err(format!(
-                "speed must be a finite positive number of m/s, got {}",
-                self.speed_mps
-            ));
+            return Err(format!("speed must be a finite positive number of m/s, got {}", self.speed_mps));
         }
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(format!("dt must be > 0, got {dt_s}"));
         }
         if !(t_end_s.is_finite() && t_end_s > dt_s) {
-            return Err(format!(
-                "t_end must be greater than dt ({dt_s} s), got {t_end_s}"
-            ));
+            return Err(format!("t_end must be greater than dt ({dt_s} s), got {t_end_s}"));
         }
         if t_end_s / dt_s > 1e8 {
-            return Err(format!(
-                "t_end / dt = {} steps is more than 1e8",
-                t_end_s / dt_s
-            ));
+            return Err(format!("t_end / dt = {} steps is more than 1e8", t_end_s / dt_s));
         }
         Ok(())
     }
@@ -138,16 +126,9 @@ impl Scenario {
         let n_steps = (self.sim.t_end_s / self.sim.dt_s - 1e-9).ceil() as usize;
         let half = 0.5 * self.sim.dt_s;
         let road_half_steps = (0..=2 * n_steps)
-            .map(|i| {
-                self.road
-                    .wheel_heights(&self.vehicle, self.speed_mps, i as f64 * half)
-            })
+            .map(|i| self.road.wheel_heights(&self.vehicle, self.speed_mps, i as f64 * half))
             .collect();
-        Ok(PreparedScenario {
-            scenario: self.clone(),
-            n_steps,
-            road_half_steps,
-        })
+        Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps })
     }
 }
 
@@ -258,13 +239,7 @@ impl V {
     /// `if a * b > 0 { self } else { 0 }`, lane by lane.
     #[inline(always)]
     fn where_product_positive(self, a: V, b: V) -> V {
-        V(std::array::from_fn(|l| {
-            if a.0[l] * b.0[l] > 0.0 {
-                self.0[l]
-            } else {
-                0.0
-            }
-        }))
+        V(std::array::from_fn(|l| if a.0[l] * b.0[l] > 0.0 { self.0[l] } else { 0.0 }))
     }
 }
 
@@ -316,11 +291,8 @@ impl LaneDesigns {
     /// Packs up to LANES designs; empty lanes repeat the last design (their results are dropped).
     fn pack(designs: &[SuspensionDesign]) -> Self {
         assert!(!designs.is_empty() && designs.len() <= LANES);
-        let lanes = |f: &dyn Fn(&SuspensionDesign) -> f64| {
-            V(std::array::from_fn(|l| {
-                f(&designs[l.min(designs.len() - 1)])
-            }))
-        };
+        let lanes =
+            |f: &dyn Fn(&SuspensionDesign) -> f64| V(std::array::from_fn(|l| f(&designs[l.min(designs.len() - 1)])));
         Self {
             k: std::array::from_fn(|i| lanes(&|d| d.k[i])),
             c: std::array::from_fn(|i| lanes(&|d| d.c[i])),
@@ -350,12 +322,8 @@ fn rhs<const LAW: u8, const OUT: bool>(
 ) {
     const VEL: usize = N_DOF;
     let (z_c, z_s, theta, phi) = (x[dof::SEAT], x[dof::BODY], x[dof::PITCH], x[dof::ROLL]);
-    let (v_c, v_s, omega_pitch, omega_roll) = (
-        x[VEL + dof::SEAT],
-        x[VEL + dof::BODY],
-        x[VEL + dof::PITCH],
-        x[VEL + dof::ROLL],
-    );
+    let (v_c, v_s, omega_pitch, omega_roll) =
+        (x[VEL + dof::SEAT], x[VEL + dof::BODY], x[VEL + dof::PITCH], x[VEL + dof::ROLL]);
     let mut corner_force = [V::ZERO; N_CORNERS];
     let mut power_in = V::ZERO;
     for i in 0..N_CORNERS {
@@ -384,23 +352,13 @@ fn rhs<const LAW: u8, const OUT: bool>(
         }
     }
     let z_seat_point = d.r_y.mul_add(phi, (-d.r_x).mul_add(theta, z_s));
-    let v_seat_point = d
-        .r_y
-        .mul_add(omega_roll, (-d.r_x).mul_add(omega_pitch, v_s));
-    let seat_force = d
-        .k_seat
-        .mul_add(z_c - z_seat_point, d.c_seat * (v_c - v_seat_point));
+    let v_seat_point = d.r_y.mul_add(omega_roll, (-d.r_x).mul_add(omega_pitch, v_s));
+    let seat_force = d.k_seat.mul_add(z_c - z_seat_point, d.c_seat * (v_c - v_seat_point));
     let [f11, f12, f21, f22] = corner_force;
     let acc_seat = -seat_force * kc.inv_m_c;
     let acc_body = (seat_force - (f11 + f12 + f21 + f22)) * kc.inv_m_s;
     let moment = |lever: &[f64; N_CORNERS], seat: V| {
-        f22.mul_add_s(
-            lever[3],
-            f21.mul_add_s(
-                lever[2],
-                f12.mul_add_s(lever[1], f11.mul_add_s(lever[0], seat)),
-            ),
-        )
+        f22.mul_add_s(lever[3], f21.mul_add_s(lever[2], f12.mul_add_s(lever[1], f11.mul_add_s(lever[0], seat))))
     };
     let acc_pitch = moment(&kc.lever_pitch, -(d.r_x * seat_force)) * kc.inv_i_sy;
     let acc_roll = moment(&kc.lever_roll, d.r_y * seat_force) * kc.inv_i_sx;
@@ -487,12 +445,8 @@ fn rk4_lanes<const LAW: u8, R: Recorder>(
     let h = prep.dt_s();
     let (h2, h6) = (0.5 * h, h / 6.0);
     let mut x = *x0;
-    let (mut k1, mut k2, mut k3, mut k4) = (
-        [V::ZERO; N_STATE],
-        [V::ZERO; N_STATE],
-        [V::ZERO; N_STATE],
-        [V::ZERO; N_STATE],
-    );
+    let (mut k1, mut k2, mut k3, mut k4) =
+        ([V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE]);
     let mut out = [V::ZERO; N_CHANNELS];
     let mut scratch = [V::ZERO; N_CHANNELS];
     let mut peaks = [V::ZERO; N_CHANNELS];
@@ -501,30 +455,9 @@ fn rk4_lanes<const LAW: u8, R: Recorder>(
         rhs::<LAW, true>(kc, d, &x, &road[2 * k], &mut k1, &mut out);
         update_peaks(&mut peaks, &out);
         rec.record(k, &x, &out);
-        rhs::<LAW, false>(
-            kc,
-            d,
-            &axpy(&x, h2, &k1),
-            &road[2 * k + 1],
-            &mut k2,
-            &mut scratch,
-        );
-        rhs::<LAW, false>(
-            kc,
-            d,
-            &axpy(&x, h2, &k2),
-            &road[2 * k + 1],
-            &mut k3,
-            &mut scratch,
-        );
-        rhs::<LAW, false>(
-            kc,
-            d,
-            &axpy(&x, h, &k3),
-            &road[2 * k + 2],
-            &mut k4,
-            &mut scratch,
-        );
+        rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k1), &road[2 * k + 1], &mut k2, &mut scratch);
+        rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k2), &road[2 * k + 1], &mut k3, &mut scratch);
+        rhs::<LAW, false>(kc, d, &axpy(&x, h, &k3), &road[2 * k + 2], &mut k4, &mut scratch);
         let (f1, f2, f3, f4) = (flat(&k1), flat(&k2), flat(&k3), flat(&k4));
         for (i, x) in flat_mut(&mut x).iter_mut().enumerate() {
             *x = h6.mul_add((f2[i] + f3[i]).mul_add(2.0, f1[i] + f4[i]), *x);
@@ -600,14 +533,11 @@ fn rk4_dispatch<R: Recorder>(
 ) -> Outputs {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512dq")
-        {
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
             // SAFETY: the features the function is compiled for were just detected.
             return unsafe { with_law!(kind, rk4_lanes_avx512, prep, kc, d, x0, rec) };
         }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             // SAFETY: as above.
             return unsafe { with_law!(kind, rk4_lanes_avx2, prep, kc, d, x0, rec) };
         }
@@ -623,35 +553,19 @@ fn lanes_from_state(x0: &[f64; N_STATE]) -> State {
 ///
 /// Panics if `prep.scenario.sim.integrator` is `Exact` with the semi-active law; callers check
 /// that combination with [`check_integrator`] when reading the configuration.
-pub fn simulate_batch(
-    prep: &PreparedScenario,
-    kind: SuspensionKind,
-    designs: &[SuspensionDesign],
-) -> Vec<Response> {
+pub fn simulate_batch(prep: &PreparedScenario, kind: SuspensionKind, designs: &[SuspensionDesign]) -> Vec<Response> {
     match prep.scenario.sim.integrator {
         Integrator::Rk4 => {
             let kc = KernelConsts::new(&prep.scenario.vehicle);
             let x0 = [V::ZERO; N_STATE];
             let mut responses = Vec::with_capacity(designs.len());
             for chunk in designs.chunks(LANES) {
-                let peaks = rk4_dispatch(
-                    kind,
-                    prep,
-                    &kc,
-                    &LaneDesigns::pack(chunk),
-                    &x0,
-                    &mut NoRecorder,
-                );
-                responses.extend((0..chunk.len()).map(|l| Response {
-                    peaks: std::array::from_fn(|c| peaks[c].0[l]),
-                }));
+                let peaks = rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &x0, &mut NoRecorder);
+                responses.extend((0..chunk.len()).map(|l| Response { peaks: std::array::from_fn(|c| peaks[c].0[l]) }));
             }
             responses
         }
-        Integrator::Exact => designs
-            .iter()
-            .map(|d| simulate_exact(prep, kind, d, &[0.0; N_STATE], None))
-            .collect(),
+        Integrator::Exact => designs.iter().map(|d| simulate_exact(prep, kind, d, &[0.0; N_STATE], None)).collect(),
     }
 }
 
@@ -682,9 +596,7 @@ pub fn simulate_traced(
                 &lanes_from_state(x0),
                 &mut (&mut trace, prep.dt_s()),
             );
-            Response {
-                peaks: std::array::from_fn(|c| peaks[c].0[0]),
-            }
+            Response { peaks: std::array::from_fn(|c| peaks[c].0[0]) }
         }
         Integrator::Exact => simulate_exact(prep, kind, design, x0, Some(&mut trace)),
     };
@@ -724,20 +636,11 @@ fn simulate_exact(
             let w = dof::WHEELS[i];
             out[channel::SUSPENSION[i]] = corner_z[i] - q[w];
             out[channel::TYRE[i]] = q[w] - u[i];
-            let actuator = if kind == SuspensionKind::Active {
-                model.gains[i] * corner_v[i]
-            } else {
-                0.0
-            };
-            out[channel::ACTUATOR_POWER] =
-                out[channel::ACTUATOR_POWER].max(-actuator * (corner_v[i] - v[w]));
+            let actuator = if kind == SuspensionKind::Active { model.gains[i] * corner_v[i] } else { 0.0 };
+            out[channel::ACTUATOR_POWER] = out[channel::ACTUATOR_POWER].max(-actuator * (corner_v[i] - v[w]));
         }
         for c in 0..N_CHANNELS {
-            let value = if c == channel::ACTUATOR_POWER {
-                out[c]
-            } else {
-                out[c].abs()
-            };
+            let value = if c == channel::ACTUATOR_POWER { out[c] } else { out[c].abs() };
             peaks[c] = peaks[c].max(value);
         }
         if let Some(t) = trace.as_deref_mut() {
@@ -772,9 +675,7 @@ pub fn state_derivative(
     match kind {
         SuspensionKind::Passive => rhs::<LAW_PASSIVE, false>(&kc, &d, &x, road, &mut dx, &mut out),
         SuspensionKind::Active => rhs::<LAW_ACTIVE, false>(&kc, &d, &x, road, &mut dx, &mut out),
-        SuspensionKind::SemiActive => {
-            rhs::<LAW_SEMI_ACTIVE, false>(&kc, &d, &x, road, &mut dx, &mut out)
-        }
+        SuspensionKind::SemiActive => rhs::<LAW_SEMI_ACTIVE, false>(&kc, &d, &x, road, &mut dx, &mut out),
     }
     dx.map(|v| v.0[0])
 }

@@ -87,24 +87,14 @@ impl VehicleParams {
         ];
         for (name, value) in positive {
             if !value.is_finite() || value <= 0.0 {
-                return Err(format!(
-                    "vehicle.{name} must be a finite positive number, got {value}"
-                ));
+                return Err(format!("vehicle.{name} must be a finite positive number, got {value}"));
             }
         }
-        let lengths = [
-            ("l_f", self.l_f),
-            ("l_r", self.l_r),
-            ("a", self.a),
-            ("b", self.b),
-            ("c", self.c),
-            ("d", self.d),
-        ];
+        let lengths =
+            [("l_f", self.l_f), ("l_r", self.l_r), ("a", self.a), ("b", self.b), ("c", self.c), ("d", self.d)];
         for (name, value) in lengths {
             if !value.is_finite() || value < 0.0 {
-                return Err(format!(
-                    "vehicle.{name} must be a finite length >= 0, got {value}"
-                ));
+                return Err(format!("vehicle.{name} must be a finite length >= 0, got {value}"));
             }
         }
         if self.wheelbase_m() <= 0.0 {

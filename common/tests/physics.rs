@@ -6,8 +6,8 @@ use common::metrics::{ConstraintSpec, Metric};
 use common::model::{FullCarModel, N_STATE, Vec16, dof};
 use common::road::{Bump, RoadProfile};
 use common::simulate::{
-    Integrator, PreparedScenario, Response, Scenario, SimSettings, channel, simulate_batch,
-    simulate_traced, state_derivative,
+    Integrator, PreparedScenario, Response, Scenario, SimSettings, channel, simulate_batch, simulate_traced,
+    state_derivative,
 };
 use common::vehicle::VehicleParams;
 
@@ -19,23 +19,8 @@ fn mid_with_gains() -> SuspensionDesign {
     mid().with_gains(2500.0, 2500.0)
 }
 
-fn prepared(
-    road: RoadProfile,
-    t_end_s: f64,
-    dt_s: f64,
-    integrator: Integrator,
-) -> PreparedScenario {
-    Scenario {
-        road,
-        sim: SimSettings {
-            t_end_s,
-            dt_s,
-            integrator,
-        },
-        ..Scenario::default()
-    }
-    .prepare()
-    .unwrap()
+fn prepared(road: RoadProfile, t_end_s: f64, dt_s: f64, integrator: Integrator) -> PreparedScenario {
+    Scenario { road, sim: SimSettings { t_end_s, dt_s, integrator }, ..Scenario::default() }.prepare().unwrap()
 }
 
 fn default_prepared(integrator: Integrator) -> PreparedScenario {
@@ -48,51 +33,28 @@ fn run(prep: &PreparedScenario, kind: SuspensionKind, design: &SuspensionDesign)
 
 /// Objectives and constraints of the paper, as (name, value).
 fn scored(r: &Response) -> Vec<(String, f64)> {
-    let mut v: Vec<(String, f64)> = [Metric::MAX_SEAT_ACC, Metric::MAX_ROLL]
-        .iter()
-        .map(|m| (m.name().to_string(), m.value(r)))
-        .collect();
-    v.extend(
-        ConstraintSpec::paper()
-            .iter()
-            .map(|c| (c.name.clone(), c.metric.value(r))),
-    );
+    let mut v: Vec<(String, f64)> =
+        [Metric::MAX_SEAT_ACC, Metric::MAX_ROLL].iter().map(|m| (m.name().to_string(), m.value(r))).collect();
+    v.extend(ConstraintSpec::paper().iter().map(|c| (c.name.clone(), c.metric.value(r))));
     v
 }
 
 fn assert_close(a: &Response, b: &Response, rel: f64, what: &str) {
     for ((name, x), (_, y)) in scored(a).iter().zip(scored(b)) {
         let err = (x - y).abs() / y.abs();
-        assert!(
-            err < rel,
-            "{what}: {name} {x} vs {y}, relative difference {err:e} >= {rel:e}"
-        );
+        assert!(err < rel, "{what}: {name} {x} vs {y}, relative difference {err:e} >= {rel:e}");
     }
 }
 
 #[test]
 fn matrices_are_symmetric_and_mass_and_stiffness_positive_definite() {
-    for design in [
-        mid(),
-        SuspensionDesign {
-            r_x: 0.0,
-            r_y: 0.7,
-            k_seat: 50_000.0,
-            ..mid()
-        },
-    ] {
+    for design in [mid(), SuspensionDesign { r_x: 0.0, r_y: 0.7, k_seat: 50_000.0, ..mid() }] {
         let m = FullCarModel::new(&VehicleParams::default(), &design);
         for (name, mat) in [("M", m.mass), ("C", m.damping), ("K", m.stiffness)] {
-            assert!(
-                (mat - mat.transpose()).abs().max() == 0.0,
-                "{name} is not symmetric"
-            );
+            assert!((mat - mat.transpose()).abs().max() == 0.0, "{name} is not symmetric");
         }
         assert!(m.mass.cholesky().is_some(), "M is not positive definite");
-        assert!(
-            m.stiffness.cholesky().is_some(),
-            "K is not positive definite"
-        );
+        assert!(m.stiffness.cholesky().is_some(), "K is not positive definite");
         // C is only semi-definite: no tyre damping.
         assert!(m.damping.symmetric_eigenvalues().min() > -1e-9);
     }
@@ -108,34 +70,19 @@ fn stiffness_matches_the_entries_of_the_note() {
         ((dof::SEAT, dof::PITCH), kss * d.r_x),
         ((dof::SEAT, dof::ROLL), -kss * d.r_y),
         ((dof::BODY, dof::BODY), 2.0 * kf + 2.0 * kr + kss),
-        (
-            (dof::BODY, dof::PITCH),
-            -v.l_f * 2.0 * kf + v.l_r * 2.0 * kr - kss * d.r_x,
-        ),
-        (
-            (dof::BODY, dof::ROLL),
-            v.a * kf - v.b * kf + v.c * kr - v.d * kr + kss * d.r_y,
-        ),
-        (
-            (dof::PITCH, dof::PITCH),
-            v.l_f.powi(2) * 2.0 * kf + v.l_r.powi(2) * 2.0 * kr + kss * d.r_x.powi(2),
-        ),
+        ((dof::BODY, dof::PITCH), -v.l_f * 2.0 * kf + v.l_r * 2.0 * kr - kss * d.r_x),
+        ((dof::BODY, dof::ROLL), v.a * kf - v.b * kf + v.c * kr - v.d * kr + kss * d.r_y),
+        ((dof::PITCH, dof::PITCH), v.l_f.powi(2) * 2.0 * kf + v.l_r.powi(2) * 2.0 * kr + kss * d.r_x.powi(2)),
         (
             (dof::ROLL, dof::ROLL),
-            (v.a.powi(2) + v.b.powi(2)) * kf
-                + (v.c.powi(2) + v.d.powi(2)) * kr
-                + kss * d.r_y.powi(2),
+            (v.a.powi(2) + v.b.powi(2)) * kf + (v.c.powi(2) + v.d.powi(2)) * kr + kss * d.r_y.powi(2),
         ),
         ((dof::PITCH, dof::WHEELS[2]), -v.l_r * kr),
         ((dof::ROLL, dof::WHEELS[1]), v.b * kf),
         ((dof::WHEELS[0], dof::WHEELS[0]), kf + v.k_tyre),
     ];
     for ((i, j), value) in expect {
-        assert!(
-            (k[(i, j)] - value).abs() <= 1e-9 * value.abs().max(1.0),
-            "K[{i},{j}] = {} != {value}",
-            k[(i, j)]
-        );
+        assert!((k[(i, j)] - value).abs() <= 1e-9 * value.abs().max(1.0), "K[{i},{j}] = {} != {value}", k[(i, j)]);
     }
 }
 
@@ -144,9 +91,7 @@ fn kernel_right_hand_side_equals_the_matrices() {
     let v = VehicleParams::default();
     let mut seed = 12345u64;
     let mut rnd = || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     };
     for kind in [SuspensionKind::Passive, SuspensionKind::Active] {
@@ -173,11 +118,7 @@ fn kernel_right_hand_side_equals_the_matrices() {
 
 #[test]
 fn energy_is_conserved_without_damping_and_road() {
-    let undamped = SuspensionDesign {
-        c: [0.0; 4],
-        c_seat: 0.0,
-        ..mid()
-    };
+    let undamped = SuspensionDesign { c: [0.0; 4], c_seat: 0.0, ..mid() };
     let model = FullCarModel::new(&VehicleParams::default(), &undamped);
     let mut x0 = [0.0; N_STATE];
     x0[dof::SEAT] = 0.02;
@@ -186,10 +127,7 @@ fn energy_is_conserved_without_damping_and_road() {
     x0[dof::WHEELS[1]] = 0.005;
     x0[dof::PITCH + 8] = 0.05;
     let e0 = model.energy(&Vec16::from_column_slice(&x0));
-    for (integrator, dt, tol) in [
-        (Integrator::Rk4, 1e-4, 1e-7),
-        (Integrator::Exact, 1e-3, 1e-9),
-    ] {
+    for (integrator, dt, tol) in [(Integrator::Rk4, 1e-4, 1e-7), (Integrator::Exact, 1e-3, 1e-9)] {
         let prep = prepared(RoadProfile::default(), 2.0, dt, integrator);
         let (_, trace) = simulate_traced(&prep, SuspensionKind::Passive, &undamped, &x0);
         let drift = trace
@@ -197,10 +135,7 @@ fn energy_is_conserved_without_damping_and_road() {
             .iter()
             .map(|s| (model.energy(&Vec16::from_column_slice(s)) - e0).abs() / e0)
             .fold(0.0, f64::max);
-        assert!(
-            drift < tol,
-            "{integrator:?}: relative energy drift {drift:e}"
-        );
+        assert!(drift < tol, "{integrator:?}: relative energy drift {drift:e}");
         // and the motion is real, not a system at rest
         assert!(trace.states.iter().any(|s| s[dof::SEAT] < -0.01));
     }
@@ -215,11 +150,7 @@ fn zero_road_gives_exactly_zero_response() {
                 continue;
             }
             let (r, trace) = simulate_traced(&prep, kind, &mid_with_gains(), &[0.0; N_STATE]);
-            assert!(
-                r.peaks.iter().all(|&p| p == 0.0),
-                "{kind} {integrator:?}: {:?}",
-                r.peaks
-            );
+            assert!(r.peaks.iter().all(|&p| p == 0.0), "{kind} {integrator:?}: {:?}", r.peaks);
             assert!(trace.states.iter().flatten().all(|&s| s == 0.0));
         }
     }
@@ -231,9 +162,7 @@ fn classify_modes(model: &FullCarModel) -> Vec<(&'static str, f64)> {
         .natural_modes()
         .into_iter()
         .map(|(f, shape)| {
-            let energy: Vec<f64> = (0..8)
-                .map(|i| model.mass[(i, i)] * shape[i].powi(2))
-                .collect();
+            let energy: Vec<f64> = (0..8).map(|i| model.mass[(i, i)] * shape[i].powi(2)).collect();
             let wheels: f64 = dof::WHEELS.iter().map(|&w| energy[w]).sum();
             let body = [
                 ("seat", energy[dof::SEAT]),
@@ -250,44 +179,21 @@ fn classify_modes(model: &FullCarModel) -> Vec<(&'static str, f64)> {
 #[test]
 fn natural_frequencies_match_the_note_at_the_mid_range_design() {
     let modes = classify_modes(&FullCarModel::new(&VehicleParams::default(), &mid()));
-    let named =
-        |name: &str| -> Vec<f64> { modes.iter().filter(|m| m.0 == name).map(|m| m.1).collect() };
-    for (name, expected) in [
-        ("roll", 0.98),
-        ("bounce", 1.39),
-        ("pitch", 2.09),
-        ("seat", 6.18),
-    ] {
+    let named = |name: &str| -> Vec<f64> { modes.iter().filter(|m| m.0 == name).map(|m| m.1).collect() };
+    for (name, expected) in [("roll", 0.98), ("bounce", 1.39), ("pitch", 2.09), ("seat", 6.18)] {
         let f = named(name);
         assert_eq!(f.len(), 1, "{name}: {modes:?}");
-        assert!(
-            (f[0] - expected).abs() < 0.006,
-            "{name}: {} Hz, expected {expected}",
-            f[0]
-        );
+        assert!((f[0] - expected).abs() < 0.006, "{name}: {} Hz, expected {expected}", f[0]);
     }
     let hop = named("wheel hop");
     assert_eq!(hop.len(), 4, "{modes:?}");
-    assert!(
-        hop.iter()
-            .all(|f| (11.17 - 0.006..=11.30 + 0.006).contains(f)),
-        "{hop:?}"
-    );
+    assert!(hop.iter().all(|f| (11.17 - 0.006..=11.30 + 0.006).contains(f)), "{hop:?}");
 }
 
 #[test]
 fn bounce_and_wheel_hop_stay_in_band_at_the_corners_of_the_bounds() {
-    for (kf, kr, kss) in [
-        (13e3, 20e3, 50e3),
-        (30e3, 30e3, 150e3),
-        (13e3, 30e3, 150e3),
-        (30e3, 20e3, 50e3),
-    ] {
-        let d = SuspensionDesign {
-            k: [kf, kf, kr, kr],
-            k_seat: kss,
-            ..mid()
-        };
+    for (kf, kr, kss) in [(13e3, 20e3, 50e3), (30e3, 30e3, 150e3), (13e3, 30e3, 150e3), (30e3, 20e3, 50e3)] {
+        let d = SuspensionDesign { k: [kf, kf, kr, kr], k_seat: kss, ..mid() };
         let modes = classify_modes(&FullCarModel::new(&VehicleParams::default(), &d));
         for (name, f) in modes {
             match name {
@@ -303,93 +209,40 @@ fn bounce_and_wheel_hop_stay_in_band_at_the_corners_of_the_bounds() {
 fn signs_left_up_rolls_positive_rear_up_pitches_positive_uniform_lift_translates() {
     let v = VehicleParams::default();
     let model = FullCarModel::new(&v, &mid());
-    let static_response = |lift: [f64; 4]| {
-        model
-            .stiffness
-            .cholesky()
-            .unwrap()
-            .solve(&(model.road_input * nalgebra::Vector4::from(lift)))
-    };
+    let static_response =
+        |lift: [f64; 4]| model.stiffness.cholesky().unwrap().solve(&(model.road_input * nalgebra::Vector4::from(lift)));
     let left = static_response([0.1, 0.0, 0.1, 0.0]);
     assert!(left[dof::ROLL] > 0.0, "left up: roll {}", left[dof::ROLL]);
     let rear = static_response([0.0, 0.0, 0.1, 0.1]);
-    assert!(
-        rear[dof::PITCH] > 0.0,
-        "rear up: pitch {}",
-        rear[dof::PITCH]
-    );
+    assert!(rear[dof::PITCH] > 0.0, "rear up: pitch {}", rear[dof::PITCH]);
     let uniform = static_response([0.1; 4]);
     for i in 0..8 {
-        let expected = if i == dof::PITCH || i == dof::ROLL {
-            0.0
-        } else {
-            0.1
-        };
-        assert!(
-            (uniform[i] - expected).abs() < 1e-12,
-            "uniform lift: q[{i}] = {}",
-            uniform[i]
-        );
+        let expected = if i == dof::PITCH || i == dof::ROLL { 0.0 } else { 0.1 };
+        assert!((uniform[i] - expected).abs() < 1e-12, "uniform lift: q[{i}] = {}", uniform[i]);
     }
     // The simulator agrees dynamically: a bump under the left wheels only rolls the body left-up first.
-    let prep = prepared(
-        RoadProfile::preset("R4").unwrap(),
-        1.0,
-        1e-3,
-        Integrator::Rk4,
-    );
+    let prep = prepared(RoadProfile::preset("R4").unwrap(), 1.0, 1e-3, Integrator::Rk4);
     let (_, trace) = simulate_traced(&prep, SuspensionKind::Passive, &mid(), &[0.0; N_STATE]);
-    let first = trace
-        .channels
-        .iter()
-        .map(|c| c[channel::ROLL])
-        .find(|r| r.abs() > 1e-4)
-        .unwrap();
+    let first = trace.channels.iter().map(|c| c[channel::ROLL]).find(|r| r.abs() > 1e-4).unwrap();
     assert!(first > 0.0, "left bump: first roll {first}");
     // A uniform lift under the simulator: equal left and right bumps starting at rest, long and gentle.
-    let gentle = RoadProfile {
-        left: vec![Bump::new(0.1, 400.0, 0.0)],
-        right: vec![Bump::new(0.1, 400.0, 0.0)],
-    };
+    let gentle = RoadProfile { left: vec![Bump::new(0.1, 400.0, 0.0)], right: vec![Bump::new(0.1, 400.0, 0.0)] };
     let prep = prepared(gentle, 10.0, 1e-3, Integrator::Rk4);
-    let (_, trace) = simulate_traced(
-        &prep,
-        SuspensionKind::Passive,
-        &SuspensionDesign { r_y: 0.0, ..mid() },
-        &[0.0; N_STATE],
-    );
-    let at_top = &trace.states[trace
-        .t_s
-        .iter()
-        .position(|&t| t >= 10.0 + 2.814 / 40.0 - 1e-9)
-        .unwrap_or(trace.t_s.len() - 1)];
-    assert!(
-        (at_top[dof::BODY] - 0.1).abs() < 2e-3,
-        "body at the top of a gentle lift: {}",
-        at_top[dof::BODY]
-    );
+    let (_, trace) =
+        simulate_traced(&prep, SuspensionKind::Passive, &SuspensionDesign { r_y: 0.0, ..mid() }, &[0.0; N_STATE]);
+    let at_top =
+        &trace.states[trace.t_s.iter().position(|&t| t >= 10.0 + 2.814 / 40.0 - 1e-9).unwrap_or(trace.t_s.len() - 1)];
+    assert!((at_top[dof::BODY] - 0.1).abs() < 2e-3, "body at the top of a gentle lift: {}", at_top[dof::BODY]);
     assert!((at_top[dof::SEAT] - 0.1).abs() < 2e-3);
 }
 
 #[test]
 fn symmetric_road_with_centred_seat_gives_no_roll() {
-    let prep = prepared(
-        RoadProfile::preset("R3").unwrap(),
-        5.0,
-        1e-3,
-        Integrator::Rk4,
-    );
+    let prep = prepared(RoadProfile::preset("R3").unwrap(), 5.0, 1e-3, Integrator::Rk4);
     for kind in SuspensionKind::ALL {
-        let d = SuspensionDesign {
-            r_y: 0.0,
-            ..mid_with_gains()
-        };
+        let d = SuspensionDesign { r_y: 0.0, ..mid_with_gains() };
         let r = run(&prep, kind, &d);
-        assert!(
-            r.peaks[channel::ROLL] < 1e-12,
-            "{kind}: roll {}",
-            r.peaks[channel::ROLL]
-        );
+        assert!(r.peaks[channel::ROLL] < 1e-12, "{kind}: roll {}", r.peaks[channel::ROLL]);
         assert!(r.peaks[channel::SEAT_ACC] > 0.1);
         // and with the seat off-centre, the seat's inertia does roll the body
         assert!(run(&prep, kind, &mid_with_gains()).peaks[channel::ROLL] > 1e-5);
@@ -402,11 +255,7 @@ fn active_with_zero_gains_is_passive_bit_for_bit() {
     let passive = run(&prep, SuspensionKind::Passive, &mid());
     let active = run(&prep, SuspensionKind::Active, &mid().with_gains(0.0, 0.0));
     assert_eq!(passive, active);
-    let semi = run(
-        &prep,
-        SuspensionKind::SemiActive,
-        &mid().with_gains(0.0, 0.0),
-    );
+    let semi = run(&prep, SuspensionKind::SemiActive, &mid().with_gains(0.0, 0.0));
     assert_eq!(passive, semi);
 }
 
@@ -416,17 +265,10 @@ fn semi_active_actuator_never_adds_energy() {
     for gains in [(500.0, 500.0), (2500.0, 4000.0), (5000.0, 5000.0)] {
         let d = mid().with_gains(gains.0, gains.1);
         let semi = run(&prep, SuspensionKind::SemiActive, &d);
-        assert_eq!(
-            semi.peaks[channel::ACTUATOR_POWER],
-            0.0,
-            "semi-active fed power in at gains {gains:?}"
-        );
+        assert_eq!(semi.peaks[channel::ACTUATOR_POWER], 0.0, "semi-active fed power in at gains {gains:?}");
         // the same gains in the active law do feed power in, and semi-active does act
         assert!(run(&prep, SuspensionKind::Active, &d).peaks[channel::ACTUATOR_POWER] > 1.0);
-        assert_ne!(
-            semi.peaks[channel::SEAT_ACC],
-            run(&prep, SuspensionKind::Passive, &d).peaks[channel::SEAT_ACC]
-        );
+        assert_ne!(semi.peaks[channel::SEAT_ACC], run(&prep, SuspensionKind::Passive, &d).peaks[channel::SEAT_ACC]);
     }
 }
 
@@ -434,16 +276,8 @@ fn semi_active_actuator_never_adds_energy() {
 fn halving_dt_changes_objectives_and_constraints_by_less_than_half_a_percent() {
     for kind in SuspensionKind::ALL {
         let coarse = run(&default_prepared(Integrator::Rk4), kind, &mid_with_gains());
-        let fine = run(
-            &prepared(
-                RoadProfile::default_double_bump(),
-                5.0,
-                5e-4,
-                Integrator::Rk4,
-            ),
-            kind,
-            &mid_with_gains(),
-        );
+        let fine =
+            run(&prepared(RoadProfile::default_double_bump(), 5.0, 5e-4, Integrator::Rk4), kind, &mid_with_gains());
         assert_close(&coarse, &fine, 5e-3, &format!("{kind} dt 1e-3 vs 5e-4"));
     }
 }
@@ -453,37 +287,14 @@ fn rk4_agrees_with_the_exact_discretisation() {
     for kind in [SuspensionKind::Passive, SuspensionKind::Active] {
         for design in [
             mid_with_gains(),
-            SuspensionDesign {
-                k: [13e3, 13e3, 30e3, 30e3],
-                c: [500.0; 4],
-                ..mid()
-            }
-            .with_gains(5000.0, 0.0),
+            SuspensionDesign { k: [13e3, 13e3, 30e3, 30e3], c: [500.0; 4], ..mid() }.with_gains(5000.0, 0.0),
         ] {
             let exact = run(&default_prepared(Integrator::Exact), kind, &design);
             let rk4 = run(&default_prepared(Integrator::Rk4), kind, &design);
-            assert_close(
-                &rk4,
-                &exact,
-                1e-3,
-                &format!("{kind} RK4 vs exact at dt 1e-3"),
-            );
-            let rk4_fine = run(
-                &prepared(
-                    RoadProfile::default_double_bump(),
-                    5.0,
-                    1e-4,
-                    Integrator::Rk4,
-                ),
-                kind,
-                &design,
-            );
-            assert_close(
-                &rk4,
-                &rk4_fine,
-                1e-3,
-                &format!("{kind} RK4 dt 1e-3 vs dt 1e-4"),
-            );
+            assert_close(&rk4, &exact, 1e-3, &format!("{kind} RK4 vs exact at dt 1e-3"));
+            let rk4_fine =
+                run(&prepared(RoadProfile::default_double_bump(), 5.0, 1e-4, Integrator::Rk4), kind, &design);
+            assert_close(&rk4, &rk4_fine, 1e-3, &format!("{kind} RK4 dt 1e-3 vs dt 1e-4"));
         }
     }
 }
@@ -493,11 +304,7 @@ fn a_design_gives_the_same_bits_in_any_batch_position() {
     let prep = default_prepared(Integrator::Rk4);
     let designs: Vec<SuspensionDesign> = (0..11)
         .map(|i| {
-            SuspensionDesign {
-                k_seat: 60_000.0 + 7_000.0 * i as f64,
-                ..mid()
-            }
-            .with_gains(300.0 * i as f64, 4000.0)
+            SuspensionDesign { k_seat: 60_000.0 + 7_000.0 * i as f64, ..mid() }.with_gains(300.0 * i as f64, 4000.0)
         })
         .collect();
     for kind in SuspensionKind::ALL {
@@ -516,10 +323,7 @@ fn a_design_gives_the_same_bits_in_any_batch_position() {
 fn an_unstable_design_reports_nan_not_a_plausible_peak() {
     let prep = default_prepared(Integrator::Rk4);
     // negative damping everywhere is unstable
-    let d = SuspensionDesign {
-        c: [-20_000.0; 4],
-        ..mid()
-    };
+    let d = SuspensionDesign { c: [-20_000.0; 4], ..mid() };
     let r = run(&prep, SuspensionKind::Passive, &d);
     assert!(r.peaks.iter().all(|p| p.is_nan()), "{:?}", r.peaks);
 }

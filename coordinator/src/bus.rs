@@ -125,7 +125,8 @@ impl ZenohEvaluator {
         let counters = Arc::new(Mutex::new(BusCounters::default()));
         let alive_workers = Arc::new(Mutex::new(0));
         let (commands, command_rx) = mpsc::unbounded_channel();
-        let meta = Message::Meta(RunMeta { run: run.clone(), problem_digest: protocol::problem_digest(&problem), problem });
+        let meta =
+            Message::Meta(RunMeta { run: run.clone(), problem_digest: protocol::problem_digest(&problem), problem });
         let digest = protocol::problem_digest(match &meta {
             Message::Meta(m) => &m.problem,
             _ => unreachable!(),
@@ -374,7 +375,12 @@ impl Dispatcher {
         }
     }
 
-    fn start_generation(&mut self, generation: u32, items: Vec<WorkItem>, results: mpsc::UnboundedSender<(u32, Evaluation)>) {
+    fn start_generation(
+        &mut self,
+        generation: u32,
+        items: Vec<WorkItem>,
+        results: mpsc::UnboundedSender<(u32, Evaluation)>,
+    ) {
         let n = items.len();
         // Leases of earlier generations are void: their results will count as late.
         self.expired.extend(self.leases.drain().map(|(id, _)| id));
@@ -448,8 +454,9 @@ impl Dispatcher {
         if seconds_per_candidate > 0.0 && seconds_per_candidate.is_finite() {
             self.workers.entry(worker.clone()).or_insert(WorkerState { seconds_per_candidate }).seconds_per_candidate =
                 seconds_per_candidate;
-            self.seconds_per_candidate =
-                Some(self.seconds_per_candidate.map_or(seconds_per_candidate, |s| 0.8 * s + 0.2 * seconds_per_candidate));
+            self.seconds_per_candidate = Some(
+                self.seconds_per_candidate.map_or(seconds_per_candidate, |s| 0.8 * s + 0.2 * seconds_per_candidate),
+            );
         }
         let acked = results.as_ref().map(|b| b.lease);
         if let Some(batch) = results {
@@ -529,7 +536,9 @@ impl Dispatcher {
         }
         let estimate = self.workers.get(worker).map(|w| w.seconds_per_candidate).or(self.seconds_per_candidate);
         let deadline = match estimate {
-            Some(s) => self.settings.lease_floor.max(Duration::from_secs_f64(5.0 * s * picked.len() as f64 / threads as f64)),
+            Some(s) => {
+                self.settings.lease_floor.max(Duration::from_secs_f64(5.0 * s * picked.len() as f64 / threads as f64))
+            }
             None => self.settings.unmeasured_deadline,
         };
         let id = self.next_lease;
@@ -537,7 +546,12 @@ impl Dispatcher {
         let items: Vec<WorkItem> = picked.iter().map(|&i| state.items[i as usize].clone()).collect();
         self.leases.insert(
             id,
-            Lease { worker: worker.to_string(), generation: state.generation, items: picked, deadline: Instant::now() + deadline },
+            Lease {
+                worker: worker.to_string(),
+                generation: state.generation,
+                items: picked,
+                deadline: Instant::now() + deadline,
+            },
         );
         self.count(|c| c.leases += 1);
         Some(LeaseReply { acked, lease: id, items })
@@ -589,7 +603,8 @@ impl Dispatcher {
                 if !self.alive.remove(&worker) {
                     return;
                 }
-                let lost: Vec<u64> = self.leases.iter().filter(|(_, l)| l.worker == worker).map(|(&id, _)| id).collect();
+                let lost: Vec<u64> =
+                    self.leases.iter().filter(|(_, l)| l.worker == worker).map(|(&id, _)| id).collect();
                 let mut items = Vec::new();
                 for id in lost {
                     let lease = self.leases.remove(&id).expect("listed above");
@@ -623,7 +638,8 @@ impl Dispatcher {
         }
         // The last workers did not come back: their leases count as lost with them.
         let grace = self.settings.mass_loss_grace;
-        let judged: Vec<String> = self.suspects.iter().filter(|(_, (t, _))| now - *t > grace).map(|(w, _)| w.clone()).collect();
+        let judged: Vec<String> =
+            self.suspects.iter().filter(|(_, (t, _))| now - *t > grace).map(|(w, _)| w.clone()).collect();
         for worker in judged {
             let (_, items) = self.suspects.remove(&worker).expect("listed above");
             if let Some(state) = self.generation.as_mut() {
@@ -644,7 +660,8 @@ impl Dispatcher {
             let _ = pull.query.reply(pull.query.key_expr().clone(), protocol::encode(&reply)).await;
         }
         let waiting = self.generation.as_ref().is_some_and(|g| g.n_recorded < g.items.len());
-        if waiting && self.alive.is_empty() && self.last_idle_log.is_none_or(|t| t.elapsed() > Duration::from_secs(10)) {
+        if waiting && self.alive.is_empty() && self.last_idle_log.is_none_or(|t| t.elapsed() > Duration::from_secs(10))
+        {
             let left = self.generation.as_ref().map_or(0, |g| g.items.len() - g.n_recorded);
             info!(run = %self.run, "waiting for workers: none connected, {left} candidates to evaluate");
             self.last_idle_log = Some(now);

@@ -48,10 +48,8 @@ impl ScenarioFlags {
             config.simulation.dt_s = dt;
         }
         if let Some(name) = &self.integrator {
-            config.simulation.integrator =
-                serde_json::from_value(serde_json::Value::String(name.clone())).map_err(|_| {
-                    anyhow::anyhow!("unknown integrator `{name}` (expected rk4 or exact)")
-                })?;
+            config.simulation.integrator = serde_json::from_value(serde_json::Value::String(name.clone()))
+                .map_err(|_| anyhow::anyhow!("unknown integrator `{name}` (expected rk4 or exact)"))?;
         }
         Ok(())
     }
@@ -78,10 +76,7 @@ pub struct RoadConfig {
 
 impl Default for RoadConfig {
     fn default() -> Self {
-        Self {
-            name: "R1".into(),
-            speed_mps: 20.0,
-        }
+        Self { name: "R1".into(), speed_mps: 20.0 }
     }
 }
 
@@ -100,8 +95,7 @@ pub struct RunConfig {
 
 /// Reads and parses a TOML file into `T`, naming the file (and, through toml, the key) on error.
 pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read {what} {}", path.display()))?;
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {what} {}", path.display()))?;
     toml::from_str(&text).map_err(|e| anyhow::anyhow!("{what} {}: {e}", path.display()))
 }
 
@@ -137,14 +131,10 @@ pub fn load_road(name: &str, base_dir: &Path) -> Result<RoadProfile> {
     }
     let looks_like_file = name.ends_with(".toml") || name.contains('/') || name.contains('\\');
     if !looks_like_file {
-        bail!(
-            "unknown road preset `{name}`; presets are {}, or give a road file FILE.toml",
-            PRESETS.join(", ")
-        );
+        bail!("unknown road preset `{name}`; presets are {}, or give a road file FILE.toml", PRESETS.join(", "));
     }
     let path = base_dir.join(name);
     let road: RoadProfile = read_toml(&path, "road file")?;
-    road.validate()
-        .map_err(|e| anyhow::anyhow!("road file {}: {e}", path.display()))?;
+    road.validate().map_err(|e| anyhow::anyhow!("road file {}: {e}", path.display()))?;
     Ok(road)
 }

@@ -42,15 +42,8 @@ const MIN_SECONDS_PER_THREAD: f64 = 200e-6;
 impl InProcessEvaluator {
     /// `threads = 0` means one per available core.
     pub fn new(threads: usize) -> Self {
-        let threads = if threads == 0 {
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        } else {
-            threads
-        };
-        Self {
-            threads,
-            seconds_per_evaluation: None,
-        }
+        let threads = if threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { threads };
+        Self { threads, seconds_per_evaluation: None }
     }
 
     /// Threads worth using for `n` evaluations, from the measured cost of earlier ones.
@@ -82,27 +75,18 @@ impl Evaluator for InProcessEvaluator {
             vec![evaluate(candidates)]
         } else {
             std::thread::scope(|scope| {
-                let handles: Vec<_> = candidates
-                    .chunks(chunk)
-                    .map(|part| scope.spawn(move || evaluate(part)))
-                    .collect();
+                let handles: Vec<_> =
+                    candidates.chunks(chunk).map(|part| scope.spawn(move || evaluate(part))).collect();
                 handles
                     .into_iter()
-                    .map(|h| {
-                        h.join().unwrap_or_else(|_| {
-                            vec![Err("the evaluation panicked".to_string()); chunk]
-                        })
-                    })
+                    .map(|h| h.join().unwrap_or_else(|_| vec![Err("the evaluation panicked".to_string()); chunk]))
                     .collect()
             })
         };
         if !candidates.is_empty() {
-            let per_evaluation =
-                start.elapsed().as_secs_f64() * threads as f64 / candidates.len() as f64;
-            self.seconds_per_evaluation = Some(
-                self.seconds_per_evaluation
-                    .map_or(per_evaluation, |t| 0.7 * t + 0.3 * per_evaluation),
-            );
+            let per_evaluation = start.elapsed().as_secs_f64() * threads as f64 / candidates.len() as f64;
+            self.seconds_per_evaluation =
+                Some(self.seconds_per_evaluation.map_or(per_evaluation, |t| 0.7 * t + 0.3 * per_evaluation));
         }
         for (c, r) in candidates.iter().zip(results.into_iter().flatten()) {
             report(c.id, r);

@@ -3,11 +3,8 @@
 /// Hypervolume dominated by `points` (minimisation) and bounded by `reference`.
 /// Points that do not strictly dominate the reference contribute nothing.
 pub fn hypervolume(points: &[Vec<f64>], reference: &[f64]) -> f64 {
-    let inside: Vec<&[f64]> = points
-        .iter()
-        .map(Vec::as_slice)
-        .filter(|p| p.iter().zip(reference).all(|(x, r)| x < r))
-        .collect();
+    let inside: Vec<&[f64]> =
+        points.iter().map(Vec::as_slice).filter(|p| p.iter().zip(reference).all(|(x, r)| x < r)).collect();
     hv_recursive(inside, reference)
 }
 
@@ -36,11 +33,7 @@ fn hv_recursive(mut points: Vec<&[f64]>, reference: &[f64]) -> f64 {
     points.sort_by(|a, b| a[d - 1].total_cmp(&b[d - 1]));
     let mut volume = 0.0;
     for i in 0..points.len() {
-        let top = if i + 1 < points.len() {
-            points[i + 1][d - 1]
-        } else {
-            reference[d - 1]
-        };
+        let top = if i + 1 < points.len() { points[i + 1][d - 1] } else { reference[d - 1] };
         let height = top - points[i][d - 1];
         if height > 0.0 {
             let projected: Vec<&[f64]> = points[..=i].iter().map(|p| &p[..d - 1]).collect();
@@ -73,12 +66,7 @@ pub fn igd(front: &[Vec<f64>], reference_front: &[Vec<f64>]) -> f64 {
 pub fn normalise(points: &[Vec<f64>], ideal: &[f64], nadir: &[f64]) -> Vec<Vec<f64>> {
     points
         .iter()
-        .map(|p| {
-            p.iter()
-                .zip(ideal.iter().zip(nadir))
-                .map(|(v, (lo, hi))| (v - lo) / (hi - lo))
-                .collect()
-        })
+        .map(|p| p.iter().zip(ideal.iter().zip(nadir)).map(|(v, (lo, hi))| (v - lo) / (hi - lo)).collect())
         .collect()
 }
 
@@ -95,33 +83,14 @@ mod tests {
         assert_eq!(hypervolume(&[vec![0.5, 0.5]], &r), 0.25);
         assert_eq!(hypervolume(&[vec![0.0, 0.5], vec![0.5, 0.0]], &r), 0.75);
         // dominated and outside points add nothing
-        assert_eq!(
-            hypervolume(
-                &[
-                    vec![0.0, 0.5],
-                    vec![0.5, 0.0],
-                    vec![0.6, 0.6],
-                    vec![2.0, 0.0]
-                ],
-                &r
-            ),
-            0.75
-        );
+        assert_eq!(hypervolume(&[vec![0.0, 0.5], vec![0.5, 0.0], vec![0.6, 0.6], vec![2.0, 0.0]], &r), 0.75);
         // 3-D: two boxes overlapping in a unit cube
-        let v = hypervolume(
-            &[vec![0.0, 0.0, 0.5], vec![0.5, 0.5, 0.0]],
-            &[1.0, 1.0, 1.0],
-        );
+        let v = hypervolume(&[vec![0.0, 0.0, 0.5], vec![0.5, 0.5, 0.0]], &[1.0, 1.0, 1.0]);
         assert!((v - (0.5 + 0.25 - 0.125)).abs() < 1e-15, "{v}");
         // 3-D agrees with 2-D when the third objective is constant
-        let pts: Vec<Vec<f64>> = (0..20)
-            .map(|i| vec![i as f64 / 20.0, 1.0 - (i as f64 / 20.0).sqrt(), 0.0])
-            .collect();
+        let pts: Vec<Vec<f64>> = (0..20).map(|i| vec![i as f64 / 20.0, 1.0 - (i as f64 / 20.0).sqrt(), 0.0]).collect();
         let flat: Vec<Vec<f64>> = pts.iter().map(|p| p[..2].to_vec()).collect();
-        let (a, b) = (
-            hypervolume(&pts, &[1.1, 1.1, 1.0]),
-            hypervolume(&flat, &[1.1, 1.1]),
-        );
+        let (a, b) = (hypervolume(&pts, &[1.1, 1.1, 1.0]), hypervolume(&flat, &[1.1, 1.1]));
         assert!((a - b).abs() < 1e-12, "{a} {b}");
     }
 

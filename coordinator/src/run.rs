@@ -37,20 +37,11 @@ impl HvNormalisation {
     fn from_population(population: &[Individual]) -> Option<Self> {
         let feasible: Vec<&Individual> = population.iter().filter(|p| p.is_feasible()).collect();
         let n_obj = feasible.first()?.objectives.len();
-        let ideal: Vec<f64> = (0..n_obj)
-            .map(|k| {
-                feasible
-                    .iter()
-                    .map(|p| p.objectives[k])
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .collect();
+        let ideal: Vec<f64> =
+            (0..n_obj).map(|k| feasible.iter().map(|p| p.objectives[k]).fold(f64::INFINITY, f64::min)).collect();
         let nadir: Vec<f64> = (0..n_obj)
             .map(|k| {
-                let hi = feasible
-                    .iter()
-                    .map(|p| p.objectives[k])
-                    .fold(f64::NEG_INFINITY, f64::max);
+                let hi = feasible.iter().map(|p| p.objectives[k]).fold(f64::NEG_INFINITY, f64::max);
                 if hi > ideal[k] { hi } else { ideal[k] + 1.0 }
             })
             .collect();
@@ -75,11 +66,7 @@ pub struct RunOutcome {
 impl RunOutcome {
     /// Objective vectors of the final non-dominated feasible set.
     pub fn front_objectives(&self) -> Vec<Vec<f64>> {
-        self.optimizer
-            .front()
-            .iter()
-            .map(|p| p.objectives.clone())
-            .collect()
+        self.optimizer.front().iter().map(|p| p.objectives.clone()).collect()
     }
 }
 
@@ -90,16 +77,10 @@ pub fn optimise(
     evaluator: &mut dyn Evaluator,
     progress: &mut dyn FnMut(&HistoryRow),
 ) -> Result<RunOutcome> {
-    let mut optimizer = Nsga2::new(
-        params,
-        problem.bounds(),
-        problem.objective_names().len(),
-        problem.constraint_names().len(),
-    )
-    .map_err(anyhow::Error::msg)?;
-    let mut normalisation = problem
-        .normalisation()
-        .map(|(ideal, nadir)| HvNormalisation { ideal, nadir });
+    let mut optimizer =
+        Nsga2::new(params, problem.bounds(), problem.objective_names().len(), problem.constraint_names().len())
+            .map_err(anyhow::Error::msg)?;
+    let mut normalisation = problem.normalisation().map(|(ideal, nadir)| HvNormalisation { ideal, nadir });
     let mut history = Vec::new();
     let start = Instant::now();
     while !optimizer.is_finished() {
@@ -121,33 +102,20 @@ pub fn optimise(
         if normalisation.is_none() {
             normalisation = HvNormalisation::from_population(optimizer.population());
         }
-        let front: Vec<Vec<f64>> = optimizer
-            .front()
-            .iter()
-            .map(|p| p.objectives.clone())
-            .collect();
+        let front: Vec<Vec<f64>> = optimizer.front().iter().map(|p| p.objectives.clone()).collect();
         let row = HistoryRow {
             generation,
             evaluations: optimizer.evaluations(),
-            hypervolume: normalisation
-                .as_ref()
-                .map_or(0.0, |n| n.hypervolume(&front)),
-            n_feasible: optimizer
-                .population()
-                .iter()
-                .filter(|p| p.is_feasible())
-                .count(),
+            hypervolume: normalisation.as_ref().map_or(0.0, |n| n.hypervolume(&front)),
+            n_feasible: optimizer.population().iter().filter(|p| p.is_feasible()).count(),
             elapsed_s: start.elapsed().as_secs_f64(),
         };
         progress(&row);
         history.push(row);
     }
     evaluator.finish();
-    Ok(RunOutcome {
-        optimizer,
-        history,
-        normalisation,
-    })
+    let transport = evaluator.report();
+    Ok(RunOutcome { optimizer, history, normalisation, transport })
 }
 
 /// The final front, sorted by the first objective (then the rest), for stable files.
@@ -168,44 +136,22 @@ fn sorted_front(outcome: &RunOutcome) -> Vec<&Individual> {
 /// Writes `front.csv`, `front.json` and `history.csv` into `dir`.
 /// Floats are printed in the shortest form that reads back to the same bits.
 pub fn write_results(dir: &Path, problem: &dyn Problem, outcome: &RunOutcome) -> Result<()> {
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("cannot create output directory {}", dir.display()))?;
-    let (vars, objs, cons) = (
-        problem.variable_names(),
-        problem.objective_names(),
-        problem.constraint_names(),
-    );
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output directory {}", dir.display()))?;
+    let (vars, objs, cons) = (problem.variable_names(), problem.objective_names(), problem.constraint_names());
     let front = sorted_front(outcome);
 
     let mut csv = String::new();
-    csv.push_str(
-        &vars
-            .iter()
-            .chain(&objs)
-            .chain(&cons)
-            .cloned()
-            .collect::<Vec<_>>()
-            .join(","),
-    );
+    csv.push_str(&vars.iter().chain(&objs).chain(&cons).cloned().collect::<Vec<_>>().join(","));
     csv.push('\n');
     for p in &front {
-        let row: Vec<String> =
-            p.x.iter()
-                .chain(&p.objectives)
-                .chain(&p.constraints)
-                .map(|v| v.to_string())
-                .collect();
+        let row: Vec<String> = p.x.iter().chain(&p.objectives).chain(&p.constraints).map(|v| v.to_string()).collect();
         csv.push_str(&row.join(","));
         csv.push('\n');
     }
     write_atomically(&dir.join("front.csv"), csv.as_bytes())?;
 
     let named = |names: &[String], values: &[f64]| -> Map<String, Value> {
-        names
-            .iter()
-            .cloned()
-            .zip(values.iter().map(|v| json!(v)))
-            .collect()
+        names.iter().cloned().zip(values.iter().map(|v| json!(v))).collect()
     };
     let designs: Vec<Value> = front
         .iter()
@@ -232,10 +178,7 @@ pub fn write_results(dir: &Path, problem: &dyn Problem, outcome: &RunOutcome) ->
         "constraints": cons,
         "front": designs,
     });
-    write_atomically(
-        &dir.join("front.json"),
-        serde_json::to_string_pretty(&document)?.as_bytes(),
-    )?;
+    write_atomically(&dir.join("front.json"), serde_json::to_string_pretty(&document)?.as_bytes())?;
 
     let mut history = String::from("generation,evaluations,hypervolume,n_feasible,elapsed_s\n");
     for h in &outcome.history {
@@ -249,12 +192,8 @@ pub fn write_results(dir: &Path, problem: &dyn Problem, outcome: &RunOutcome) ->
 
 /// Writes a file by renaming a complete temporary file over it, so readers never see half a file.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    let mut file =
-        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    let mut file = std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
     file.write_all(bytes)?;
     file.sync_all()?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))

@@ -7,17 +7,13 @@ use common::problems::{Benchmark, Evaluation, Problem, Scores};
 use coordinator::optimizer::operators::{PolynomialMutation, SimulatedBinaryCrossover};
 use coordinator::optimizer::random::RandomStream;
 use coordinator::optimizer::sorting::{
-    constrained_dominates, constrained_ranks, crowding_distances, dominates, non_dominated_ranks,
-    prune_by_crowding,
+    constrained_dominates, constrained_ranks, crowding_distances, dominates, non_dominated_ranks, prune_by_crowding,
 };
 use coordinator::optimizer::{Nsga2, Nsga2Params};
 
 fn points(max_len: usize, n_obj: usize) -> impl Strategy<Value = Vec<Vec<f64>>> {
     // Small integer grids make ties and duplicates common, where sorting bugs live.
-    prop::collection::vec(
-        prop::collection::vec((0..8i32).prop_map(f64::from), n_obj),
-        1..max_len,
-    )
+    prop::collection::vec(prop::collection::vec((0..8i32).prop_map(f64::from), n_obj), 1..max_len)
 }
 
 proptest! {
@@ -106,18 +102,8 @@ proptest! {
 }
 
 /// Runs a problem to the end, telling results in the order `order` gives for each generation.
-fn run_with_order(
-    problem: &dyn Problem,
-    params: Nsga2Params,
-    order: impl Fn(usize, u32) -> Vec<usize>,
-) -> Nsga2 {
-    let mut opt = Nsga2::new(
-        params,
-        problem.bounds(),
-        2,
-        problem.constraint_names().len(),
-    )
-    .unwrap();
+fn run_with_order(problem: &dyn Problem, params: Nsga2Params, order: impl Fn(usize, u32) -> Vec<usize>) -> Nsga2 {
+    let mut opt = Nsga2::new(params, problem.bounds(), 2, problem.constraint_names().len()).unwrap();
     while !opt.is_finished() {
         let candidates = opt.ask();
         let xs: Vec<Vec<f64>> = candidates.iter().map(|c| c.x.clone()).collect();
@@ -131,72 +117,34 @@ fn run_with_order(
 
 #[test]
 fn results_told_in_any_order_give_the_same_run() {
-    let params = Nsga2Params {
-        pop_size: 40,
-        generations: 30,
-        seed: 7,
-        ..Nsga2Params::default()
-    };
+    let params = Nsga2Params { pop_size: 40, generations: 30, seed: 7, ..Nsga2Params::default() };
     let in_order = run_with_order(&Benchmark::Osy, params.clone(), |n, _| (0..n).collect());
-    let reversed = run_with_order(&Benchmark::Osy, params.clone(), |n, _| {
-        (0..n).rev().collect()
-    });
-    let shuffled = run_with_order(&Benchmark::Osy, params.clone(), |n, g| {
-        RandomStream::new(g as u64 * 31).permutation(n)
-    });
+    let reversed = run_with_order(&Benchmark::Osy, params.clone(), |n, _| (0..n).rev().collect());
+    let shuffled =
+        run_with_order(&Benchmark::Osy, params.clone(), |n, g| RandomStream::new(g as u64 * 31).permutation(n));
     assert_eq!(in_order, reversed);
     assert_eq!(in_order, shuffled);
-    let other_seed = run_with_order(
-        &Benchmark::Osy,
-        Nsga2Params { seed: 8, ..params },
-        |n, _| (0..n).collect(),
-    );
+    let other_seed = run_with_order(&Benchmark::Osy, Nsga2Params { seed: 8, ..params }, |n, _| (0..n).collect());
     assert_ne!(in_order.population(), other_seed.population());
 }
 
 #[test]
 fn tell_refuses_unknown_duplicate_and_stale_results() {
-    let mut opt = Nsga2::new(
-        Nsga2Params {
-            pop_size: 4,
-            generations: 2,
-            ..Nsga2Params::default()
-        },
-        vec![(0.0, 1.0); 2],
-        2,
-        0,
-    )
-    .unwrap();
+    let mut opt =
+        Nsga2::new(Nsga2Params { pop_size: 4, generations: 2, ..Nsga2Params::default() }, vec![(0.0, 1.0); 2], 2, 0)
+            .unwrap();
     let c = opt.ask();
-    let ok: Evaluation = Ok(Scores {
-        objectives: vec![0.0, 1.0],
-        constraints: vec![],
-    });
+    let ok: Evaluation = Ok(Scores { objectives: vec![0.0, 1.0], constraints: vec![] });
     assert!(opt.tell(c[0].id, ok.clone()).is_ok());
-    assert!(
-        opt.tell(c[0].id, ok.clone())
-            .unwrap_err()
-            .to_string()
-            .contains("already has a result")
-    );
+    assert!(opt.tell(c[0].id, ok.clone()).unwrap_err().to_string().contains("already has a result"));
     let mut unknown = c[0].id;
     unknown.index = 99;
-    assert!(
-        opt.tell(unknown, ok.clone())
-            .unwrap_err()
-            .to_string()
-            .contains("does not exist")
-    );
+    assert!(opt.tell(unknown, ok.clone()).unwrap_err().to_string().contains("does not exist"));
     for cand in &c[1..] {
         opt.tell(cand.id, ok.clone()).unwrap();
     }
     assert_eq!(opt.generation(), 2);
-    assert!(
-        opt.tell(c[1].id, ok)
-            .unwrap_err()
-            .to_string()
-            .contains("not of the generation")
-    );
+    assert!(opt.tell(c[1].id, ok).unwrap_err().to_string().contains("not of the generation"));
 }
 
 /// A problem whose evaluations fail in every way they can: errors, NaN, infinity, wrong length.
@@ -224,22 +172,10 @@ impl Problem for Unreliable {
                 let f = vec![x[0], 1.0 - x[0] + x[1]];
                 match (x[1] * 10.0) as u32 {
                     0 => Err("simulator crashed".into()),
-                    1 => Ok(Scores {
-                        objectives: vec![f64::NAN, 1.0],
-                        constraints: vec![0.0],
-                    }),
-                    2 => Ok(Scores {
-                        objectives: f,
-                        constraints: vec![f64::INFINITY],
-                    }),
-                    3 => Ok(Scores {
-                        objectives: vec![1.0],
-                        constraints: vec![0.0],
-                    }),
-                    _ => Ok(Scores {
-                        objectives: f,
-                        constraints: vec![x[1] - 0.9],
-                    }),
+                    1 => Ok(Scores { objectives: vec![f64::NAN, 1.0], constraints: vec![0.0] }),
+                    2 => Ok(Scores { objectives: f, constraints: vec![f64::INFINITY] }),
+                    3 => Ok(Scores { objectives: vec![1.0], constraints: vec![0.0] }),
+                    _ => Ok(Scores { objectives: f, constraints: vec![x[1] - 0.9] }),
                 }
             })
             .collect()
@@ -248,29 +184,20 @@ impl Problem for Unreliable {
 
 #[test]
 fn failed_evaluations_are_infeasible_counted_and_never_fatal() {
-    let params = Nsga2Params {
-        pop_size: 40,
-        generations: 20,
-        seed: 3,
-        ..Nsga2Params::default()
-    };
+    let params = Nsga2Params { pop_size: 40, generations: 20, seed: 3, ..Nsga2Params::default() };
     let opt = run_with_order(&Unreliable, params, |n, _| (0..n).collect());
     assert!(opt.is_finished());
     let failures = opt.failures();
-    let count = |needle: &str| {
-        failures
-            .iter()
-            .filter(|(k, _)| k.contains(needle))
-            .map(|(_, v)| v)
-            .sum::<u64>()
-    };
+    let count = |needle: &str| failures.iter().filter(|(k, _)| k.contains(needle)).map(|(_, v)| v).sum::<u64>();
     assert!(count("simulator crashed") > 0, "{failures:?}");
     assert!(count("non-finite") > 0, "{failures:?}");
     assert!(count("expected 2 objectives") > 0, "{failures:?}");
     // the survivors are the real, feasible designs
-    assert!(opt.front().iter().all(|p| p.failure.is_none()
-        && p.is_feasible()
-        && p.objectives.iter().all(|f| f.is_finite())));
+    assert!(
+        opt.front()
+            .iter()
+            .all(|p| p.failure.is_none() && p.is_feasible() && p.objectives.iter().all(|f| f.is_finite()))
+    );
     assert!(!opt.front().is_empty());
 }
 
@@ -279,20 +206,8 @@ fn bad_settings_are_refused_naming_the_parameter() {
     let bounds = vec![(0.0, 1.0); 3];
     let refuse = |p: Nsga2Params, b: Vec<(f64, f64)>| Nsga2::new(p, b, 2, 0).unwrap_err();
     let d = Nsga2Params::default;
-    assert!(
-        refuse(Nsga2Params { pop_size: 3, ..d() }, bounds.clone())
-            .contains("pop_size must be at least 4")
-    );
-    assert!(
-        refuse(
-            Nsga2Params {
-                generations: 0,
-                ..d()
-            },
-            bounds.clone()
-        )
-        .contains("generations")
-    );
+    assert!(refuse(Nsga2Params { pop_size: 3, ..d() }, bounds.clone()).contains("pop_size must be at least 4"));
+    assert!(refuse(Nsga2Params { generations: 0, ..d() }, bounds.clone()).contains("generations"));
     let mut p = d();
     p.crossover.probability = 1.5;
     assert!(refuse(p, bounds.clone()).contains("crossover probability p_c"));
@@ -306,20 +221,14 @@ fn bad_settings_are_refused_naming_the_parameter() {
     p.mutation.eta = f64::NAN;
     assert!(refuse(p, bounds.clone()).contains("eta_m"));
     assert!(
-        refuse(d(), vec![(0.0, 1.0), (2.0, 2.0)])
-            .contains("variable 1: lower bound 2 must be below upper bound 2")
+        refuse(d(), vec![(0.0, 1.0), (2.0, 2.0)]).contains("variable 1: lower bound 2 must be below upper bound 2")
     );
 }
 
 #[test]
 fn the_evaluation_budget_counts_the_initial_population_as_generation_one() {
     let run = |generations, max_evaluations| {
-        let p = Nsga2Params {
-            pop_size: 10,
-            generations,
-            max_evaluations,
-            ..Nsga2Params::default()
-        };
+        let p = Nsga2Params { pop_size: 10, generations, max_evaluations, ..Nsga2Params::default() };
         run_with_order(&Benchmark::Zdt1, p, |n, _| (0..n).collect()).evaluations()
     };
     assert_eq!(run(250, None), 2_500);

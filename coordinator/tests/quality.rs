@@ -10,28 +10,14 @@ use coordinator::run::{HvNormalisation, optimise};
 
 /// Final-front HV / true-front HV for one seed, and the IGD in raw objectives.
 fn run(problem: Benchmark, seed: u64) -> (f64, f64) {
-    let params = Nsga2Params {
-        pop_size: 100,
-        generations: 250,
-        seed,
-        ..Nsga2Params::default()
-    };
-    let outcome = optimise(
-        &problem,
-        params,
-        &mut InProcessEvaluator::new(1),
-        &mut |_| {},
-    )
-    .unwrap();
+    let params = Nsga2Params { pop_size: 100, generations: 250, seed, ..Nsga2Params::default() };
+    let outcome = optimise(&problem, params, &mut InProcessEvaluator::new(1), &mut |_| {}).unwrap();
     assert_eq!(outcome.optimizer.evaluations(), 25_000);
     let (ideal, nadir) = problem.normalisation().unwrap();
     let norm = HvNormalisation { ideal, nadir };
     let true_front = problem.pareto_front().unwrap();
     let front = outcome.front_objectives();
-    (
-        norm.hypervolume(&front) / norm.hypervolume(&true_front),
-        igd(&front, &true_front),
-    )
+    (norm.hypervolume(&front) / norm.hypervolume(&true_front), igd(&front, &true_front))
 }
 
 fn mean_ratio(problem: Benchmark, seeds: std::ops::RangeInclusive<u64>) -> f64 {
@@ -42,18 +28,11 @@ fn mean_ratio(problem: Benchmark, seeds: std::ops::RangeInclusive<u64>) -> f64 {
 
 #[test]
 fn matches_or_beats_pymoo_on_zdt1_zdt2_zdt3_and_bnh() {
-    for (problem, pymoo) in [
-        (Benchmark::Zdt1, 0.9921),
-        (Benchmark::Zdt2, 0.9870),
-        (Benchmark::Zdt3, 0.9953),
-        (Benchmark::Bnh, 0.9945),
-    ] {
+    for (problem, pymoo) in
+        [(Benchmark::Zdt1, 0.9921), (Benchmark::Zdt2, 0.9870), (Benchmark::Zdt3, 0.9953), (Benchmark::Bnh, 0.9945)]
+    {
         let ours = mean_ratio(problem, 1..=5);
-        assert!(
-            ours >= pymoo,
-            "{}: mean HV/HV* {ours:.5} < pymoo's {pymoo}",
-            problem.name()
-        );
+        assert!(ours >= pymoo, "{}: mean HV/HV* {ours:.5} < pymoo's {pymoo}", problem.name());
     }
 }
 
@@ -64,28 +43,17 @@ fn matches_or_beats_pymoo_on_zdt1_zdt2_zdt3_and_bnh() {
 #[test]
 fn beats_pymoo_on_osy_over_twenty_seeds() {
     let ours = mean_ratio(Benchmark::Osy, 1..=20);
-    assert!(
-        ours >= 0.9624,
-        "OSY: mean HV/HV* over 20 seeds {ours:.5} < pymoo's 0.9624"
-    );
+    assert!(ours >= 0.9624, "OSY: mean HV/HV* over 20 seeds {ours:.5} < pymoo's 0.9624");
 }
 
 #[test]
 fn igd_on_zdt_is_at_pymoo_level() {
     // pymoo: IGD 0.00467 (ZDT1), 0.00483 (ZDT2), 0.00506 (ZDT3) against 100-point fronts; ours is
     // measured against the dense front, which can only lower it.
-    for (problem, pymoo) in [
-        (Benchmark::Zdt1, 0.00467),
-        (Benchmark::Zdt2, 0.00483),
-        (Benchmark::Zdt3, 0.00506),
-    ] {
+    for (problem, pymoo) in [(Benchmark::Zdt1, 0.00467), (Benchmark::Zdt2, 0.00483), (Benchmark::Zdt3, 0.00506)] {
         let igds: Vec<f64> = (1..=5).map(|s| run(problem, s).1).collect();
         let mean = igds.iter().sum::<f64>() / 5.0;
-        assert!(
-            mean <= 1.1 * pymoo,
-            "{}: IGD {mean} vs pymoo {pymoo}",
-            problem.name()
-        );
+        assert!(mean <= 1.1 * pymoo, "{}: IGD {mean} vs pymoo {pymoo}", problem.name());
     }
 }
 

@@ -4,10 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn coordinator(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_coordinator"))
-        .args(args)
-        .output()
-        .expect("coordinator runs")
+    Command::new(env!("CARGO_BIN_EXE_coordinator")).args(args).output().expect("coordinator runs")
 }
 
 fn out_dir(name: &str) -> PathBuf {
@@ -18,11 +15,7 @@ fn out_dir(name: &str) -> PathBuf {
 
 fn run_ok(args: &[&str]) {
     let out = coordinator(args);
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
 }
 
 fn read(dir: &Path, file: &str) -> String {
@@ -49,9 +42,7 @@ fn writes_front_and_history_that_read_back_to_the_same_bits() {
     let csv = read(&dir, "front.csv");
     let mut lines = csv.lines();
     assert_eq!(lines.next().unwrap(), "x1,x2,f1,f2,g1,g2");
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-        .collect();
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
     assert!(!rows.is_empty() && rows.len() <= 40);
     let json: serde_json::Value = serde_json::from_str(&read(&dir, "front.json")).unwrap();
     assert_eq!(json["problem"], "bnh");
@@ -68,11 +59,7 @@ fn writes_front_and_history_that_read_back_to_the_same_bits() {
             &design["constraints"]["g2"],
         ];
         for (a, b) in row.iter().zip(from_json) {
-            assert_eq!(
-                a.to_bits(),
-                b.as_f64().unwrap().to_bits(),
-                "csv and json differ"
-            );
+            assert_eq!(a.to_bits(), b.as_f64().unwrap().to_bits(), "csv and json differ");
         }
         // the csv text is what re-evaluating the design gives, to the bit
         let (f, g) = common::problems::Benchmark::Bnh.evaluate(&row[..2]);
@@ -81,13 +68,8 @@ fn writes_front_and_history_that_read_back_to_the_same_bits() {
     }
     let history = read(&dir, "history.csv");
     let mut h = history.lines();
-    assert_eq!(
-        h.next().unwrap(),
-        "generation,evaluations,hypervolume,n_feasible,elapsed_s"
-    );
-    let rows: Vec<Vec<f64>> = h
-        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-        .collect();
+    assert_eq!(h.next().unwrap(), "generation,evaluations,hypervolume,n_feasible,elapsed_s");
+    let rows: Vec<Vec<f64>> = h.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
     assert_eq!(rows.len(), 30);
     assert_eq!(rows.last().unwrap()[1], 1200.0);
     assert!(rows.last().unwrap()[2] > rows[0][2], "hypervolume grows");
@@ -119,11 +101,7 @@ fn the_same_seed_gives_the_same_front_and_another_seed_does_not() {
             "--quiet",
         ]);
     }
-    assert_eq!(
-        read(&a, "front.csv"),
-        read(&b, "front.csv"),
-        "thread count changed the front"
-    );
+    assert_eq!(read(&a, "front.csv"), read(&b, "front.csv"), "thread count changed the front");
     assert_ne!(read(&a, "front.csv"), read(&c, "front.csv"));
     assert!(read(&a, "front.csv").starts_with(
         "k_front,c_front,k_rear,c_rear,k_seat,c_seat,r_x,r_y,g_front,g_rear,max_seat_acc,max_roll,tyre_deflection,suspension_travel\n"
@@ -140,29 +118,17 @@ fn bad_settings_are_refused_with_a_clear_message() {
     for (args, expected) in [
         (vec!["--pop", "3"], "pop_size must be at least 4"),
         (vec!["--generations", "0"], "generations must be at least 1"),
-        (
-            vec!["--p-c", "1.2"],
-            "crossover probability p_c must be within [0, 1]",
-        ),
-        (
-            vec!["--p-m", "-0.5"],
-            "mutation probability p_m must be within [0, 1]",
-        ),
+        (vec!["--p-c", "1.2"], "crossover probability p_c must be within [0, 1]"),
+        (vec!["--p-m", "-0.5"], "mutation probability p_m must be within [0, 1]"),
         (vec!["--eta-c", "-1"], "eta_c must be a finite number >= 0"),
         (vec!["--problem", "zdt9"], "unknown problem `zdt9`"),
-        (
-            vec!["--suspension", "magnetic"],
-            "unknown suspension `magnetic`",
-        ),
+        (vec!["--suspension", "magnetic"], "unknown suspension `magnetic`"),
     ] {
         let mut all = vec!["run", "--out", d, "--quiet"];
         all.extend(args.iter());
         let out = coordinator(&all);
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(
-            !out.status.success() && err.contains(expected),
-            "{args:?}: {err}"
-        );
+        assert!(!out.status.success() && err.contains(expected), "{args:?}: {err}");
         assert!(!err.contains("panicked"));
     }
     assert!(!dir.exists(), "nothing is written for a refused run");

@@ -31,8 +31,9 @@ impl BusArgs {
     /// The Zenoh configuration these options describe.
     pub fn config(&self) -> Result<zenoh::Config> {
         let mut config = match &self.zenoh_config {
-            Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", path.display()))?,
+            Some(path) => {
+                zenoh::Config::from_file(path).map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", path.display()))?
+            }
             None => zenoh::Config::default(),
         };
         let set = |config: &mut zenoh::Config, key: &str, value: String| {
@@ -75,8 +76,16 @@ pub fn payload_bytes(bytes: &zenoh::bytes::ZBytes) -> std::borrow::Cow<'_, [u8]>
 
 /// Installs the log output: plain lines on stderr, `RUST_LOG` to change what is shown.
 pub fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error,zenoh_transport=error,zenoh_link_tcp=error,zenoh_link_commons=error"));
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        tracing_subscriber::EnvFilter::new(
+            "info,zenoh=error,zenoh_transport=error,zenoh_link_tcp=error,zenoh_link_commons=error",
+        )
+    });
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).with_ansi(ansi).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .with_ansi(ansi)
+        .try_init();
 }

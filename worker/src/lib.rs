@@ -71,7 +71,8 @@ fn worker_id(name: Option<&str>) -> String {
         .filter(|h| !h.is_empty())
         .unwrap_or_else(|| "worker".into());
     let base = name.map(str::to_string).unwrap_or(host);
-    let clean: String = base.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+    let clean: String =
+        base.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
     let random = std::collections::hash_map::RandomState::new();
     let bits = std::hash::BuildHasher::hash_one(&random, Instant::now());
     format!("{clean}-{}-{:08x}", std::process::id(), bits as u32)
@@ -84,7 +85,11 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<ServeEnd> {
     let mut shutdown: Pin<Box<dyn Future<Output = ()> + Send>> = Box::pin(shutdown);
-    let threads = if options.threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { options.threads };
+    let threads = if options.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        options.threads
+    };
     let wid = worker_id(options.name.as_deref());
     info!(worker = %wid, threads, "worker started");
     let mut carry: Option<(String, ResultBatch)> = None;
@@ -139,7 +144,8 @@ async fn find_run(session: &zenoh::Session, wanted: Option<&str>) -> Option<Stri
         Some(w) => runs.into_iter().find(|r| r == w),
         // A random pick spreads workers over concurrent runs.
         None if !runs.is_empty() => {
-            let pick = std::hash::BuildHasher::hash_one(&std::collections::hash_map::RandomState::new(), Instant::now());
+            let pick =
+                std::hash::BuildHasher::hash_one(&std::collections::hash_map::RandomState::new(), Instant::now());
             Some(runs.swap_remove(pick as usize % runs.len()))
         }
         None => None,
@@ -177,13 +183,18 @@ async fn fetch_meta(session: &zenoh::Session, run: &str) -> Result<Option<(Arc<d
                 Err(protocol::DecodeError::Version { got }) => {
                     return Err(Refused {
                         run: run.into(),
-                        reason: format!("the coordinator speaks protocol version {got}, this worker {}", protocol::PROTOCOL_VERSION),
+                        reason: format!(
+                            "the coordinator speaks protocol version {got}, this worker {}",
+                            protocol::PROTOCOL_VERSION
+                        ),
                     }
                     .into());
                 }
                 Err(e) => warn!(run = %run, "bad meta reply: {e}"),
             },
-            Err(e) => warn!(run = %run, "meta request failed: {}", String::from_utf8_lossy(&bus::payload_bytes(e.payload()))),
+            Err(e) => {
+                warn!(run = %run, "meta request failed: {}", String::from_utf8_lossy(&bus::payload_bytes(e.payload())))
+            }
         }
     }
     Ok(None)
@@ -206,7 +217,9 @@ async fn evaluate(problem: &Arc<dyn Problem>, items: Vec<WorkItem>, threads: usi
             handles
                 .into_iter()
                 .zip(items.chunks(chunk))
-                .flat_map(|(h, part)| h.join().unwrap_or_else(|_| vec![Err("the evaluation panicked".into()); part.len()]))
+                .flat_map(|(h, part)| {
+                    h.join().unwrap_or_else(|_| vec![Err("the evaluation panicked".into()); part.len()])
+                })
                 .collect()
         });
         items
@@ -246,7 +259,8 @@ async fn serve_run(
     let Some((problem, digest)) = fetch_meta(session, run).await? else {
         return Ok(RunEnd::Lost(carry));
     };
-    let _token = session.liveliness().declare_token(keys::worker(run, wid)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let _token =
+        session.liveliness().declare_token(keys::worker(run, wid)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     info!(run = %run, problem = %problem.id(), "serving run");
     let mut seconds_per_candidate = 0.0f64;
     let (mut n_leases, mut n_evaluated) = (0u64, 0u64);
@@ -295,7 +309,10 @@ async fn serve_run(
             Err(protocol::DecodeError::Version { got }) => {
                 return Err(Refused {
                     run: run.into(),
-                    reason: format!("the coordinator speaks protocol version {got}, this worker {}", protocol::PROTOCOL_VERSION),
+                    reason: format!(
+                        "the coordinator speaks protocol version {got}, this worker {}",
+                        protocol::PROTOCOL_VERSION
+                    ),
                 }
                 .into());
             }
@@ -338,8 +355,11 @@ async fn serve_run(
                 let items = evaluate(&problem, lease.items, threads).await;
                 if n > 0 {
                     let measured = start.elapsed().as_secs_f64() * threads.min(n) as f64 / n as f64;
-                    seconds_per_candidate =
-                        if seconds_per_candidate == 0.0 { measured } else { 0.7 * seconds_per_candidate + 0.3 * measured };
+                    seconds_per_candidate = if seconds_per_candidate == 0.0 {
+                        measured
+                    } else {
+                        0.7 * seconds_per_candidate + 0.3 * measured
+                    };
                 }
                 // An unacknowledged older batch is dropped here: its candidates were re-leased.
                 carry = Some(ResultBatch { lease: lease.lease, items });

@@ -38,7 +38,13 @@ async fn stop_signal() {
 }
 
 async fn main_async(args: Args) -> ExitCode {
-    let options = WorkerOptions { threads: args.threads, once: args.once, run: args.run.clone(), name: args.name.clone(), ..Default::default() };
+    let options = WorkerOptions {
+        threads: args.threads,
+        once: args.once,
+        run: args.run.clone(),
+        name: args.name.clone(),
+        ..Default::default()
+    };
     // An unreachable router is retried with backoff: workers may start before it.
     let mut backoff = Duration::from_millis(500);
     let session = loop {
@@ -76,6 +82,7 @@ async fn main_async(args: Args) -> ExitCode {
 fn main() -> ExitCode {
     let args = Args::parse();
     init_logging();
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("tokio runtime");
+    let runtime =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("tokio runtime");
     runtime.block_on(main_async(args))
 }

@@ -62,21 +62,10 @@ fn bench_simulator(args: &BenchArgs) -> Result<()> {
     for kind in SuspensionKind::ALL {
         let space = DesignSpace::paper(kind);
         let designs: Vec<_> = (0..args.designs)
-            .map(|_| {
-                space.decode(
-                    &space
-                        .variables()
-                        .iter()
-                        .map(|v| rng.uniform(v.lower, v.upper))
-                        .collect::<Vec<_>>(),
-                )
-            })
+            .map(|_| space.decode(&space.variables().iter().map(|v| rng.uniform(v.lower, v.upper)).collect::<Vec<_>>()))
             .collect();
         let seconds = median_seconds(args.repeat, || {
-            assert_eq!(
-                simulate_batch(&prepared, kind, &designs).len(),
-                designs.len()
-            );
+            assert_eq!(simulate_batch(&prepared, kind, &designs).len(), designs.len());
         });
         let per_second = designs.len() as f64 / seconds;
         println!(
@@ -91,20 +80,12 @@ fn bench_simulator(args: &BenchArgs) -> Result<()> {
 /// The optimizer's own time per generation on a trivial problem (F = (x0, 1 - x0 + x1), 30 vars).
 fn optimizer_ms_per_generation(pop_size: usize, generations: usize, repeat: usize) -> f64 {
     let seconds = median_seconds(repeat, || {
-        let params = Nsga2Params {
-            pop_size,
-            generations,
-            seed: 1,
-            ..Nsga2Params::default()
-        };
+        let params = Nsga2Params { pop_size, generations, seed: 1, ..Nsga2Params::default() };
         let mut opt = Nsga2::new(params, vec![(0.0, 1.0); 30], 2, 0).expect("valid settings");
         while !opt.is_finished() {
             for c in opt.ask() {
                 let f = vec![c.x[0], 1.0 - c.x[0] + c.x[1]];
-                let e: Evaluation = Ok(Scores {
-                    objectives: f,
-                    constraints: vec![],
-                });
+                let e: Evaluation = Ok(Scores { objectives: f, constraints: vec![] });
                 opt.tell(c.id, e).expect("fresh candidate");
             }
         }
@@ -133,10 +114,7 @@ fn bench_optimizer(args: &BenchArgs) -> Result<()> {
     let seconds = median_seconds(args.repeat, || {
         assert_eq!(non_dominated_ranks(&rows).len(), rows.len());
     });
-    println!(
-        "| non-dominated sort, 100,000 random 2-objective points | {:.1} ms | <= 20 ms |",
-        1e3 * seconds
-    );
+    println!("| non-dominated sort, 100,000 random 2-objective points | {:.1} ms | <= 20 ms |", 1e3 * seconds);
     Ok(())
 }
 

@@ -9,11 +9,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "coordinator",
-    version,
-    about = "Multi-objective optimisation of full-car suspensions"
-)]
+#[command(name = "coordinator", version, about = "Multi-objective optimisation of full-car suspensions")]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,

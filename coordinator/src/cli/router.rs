@@ -18,11 +18,14 @@ pub fn run(args: RouterArgs) -> Result<()> {
         Some(p) => zenoh::Config::from_file(p).map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", p.display()))?,
         None => zenoh::Config::default(),
     };
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"));
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+        c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))
+    };
     set(&mut config, "mode", "\"router\"")?;
     set(&mut config, "listen/endpoints", &serde_json::to_string(&args.listen)?)?;
     set(&mut config, "scouting/multicast/enabled", "false")?;
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("tokio runtime")?;
+    let runtime =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("tokio runtime")?;
     runtime.block_on(async {
         let session = zenoh::open(config).await.map_err(|e| anyhow::anyhow!("cannot start the router: {e}"))?;
         tracing::info!("router listening on {}", args.listen.join(", "));

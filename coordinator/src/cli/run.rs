@@ -10,8 +10,8 @@ use common::metrics::{ConstraintSpec, Metric};
 use common::problems::{Benchmark, Diagnostic, ProblemSpec};
 use worker::bus::BusArgs;
 
-use crate::config::{RunConfig, ScenarioFlags, load_config};
 use crate::bus::{BusSettings, ZenohEvaluator, new_run_id};
+use crate::config::{RunConfig, ScenarioFlags, load_config};
 use crate::evaluator::{Evaluator, InProcessEvaluator};
 use crate::optimizer::Nsga2Params;
 use crate::run::{optimise, write_results};
@@ -128,7 +128,9 @@ pub fn problem_spec(args: &RunArgs, config: &RunConfig) -> Result<ProblemSpec> {
             busy_us: args.diagnostic_busy_us,
             abort_below: args.diagnostic_abort_below,
         })),
-        _ => bail!("unknown problem `{name}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic)"),
+        _ => bail!(
+            "unknown problem `{name}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic)"
+        ),
     }
 }
 
@@ -142,8 +144,10 @@ fn evaluator(args: &RunArgs, spec: &ProblemSpec, n_vars: usize) -> Result<Box<dy
     );
     let session = runtime.block_on(args.bus.open())?;
     let run = new_run_id();
-    let settings = BusSettings { lease_floor: std::time::Duration::from_millis(args.lease_floor_ms), ..BusSettings::default() };
-    let evaluator = ZenohEvaluator::start(runtime.clone(), session.clone(), run.clone(), spec.clone(), n_vars, settings)?;
+    let settings =
+        BusSettings { lease_floor: std::time::Duration::from_millis(args.lease_floor_ms), ..BusSettings::default() };
+    let evaluator =
+        ZenohEvaluator::start(runtime.clone(), session.clone(), run.clone(), spec.clone(), n_vars, settings)?;
     if args.bus.is_local() {
         // The in-process mode: a worker loop on the same session, the same code path as a remote one.
         let options = worker::WorkerOptions { threads: args.threads, once: true, run: Some(run), ..Default::default() };
@@ -177,8 +181,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let every = (params.generations / 10).max(1) as u32;
     let last = params.generations as u32;
     let outcome = optimise(problem.as_ref(), params, evaluator.as_mut(), &mut |row| {
-        if !quiet && (row.generation % every == 0 || row.generation == last || row.generation == 1)
-        {
+        if !quiet && (row.generation % every == 0 || row.generation == last || row.generation == 1) {
             eprintln!(
                 "gen {:>5} | evals {:>8} | hv {:.6} | feasible {:>5} | {:.2} s",
                 row.generation, row.evaluations, row.hypervolume, row.n_feasible, row.elapsed_s

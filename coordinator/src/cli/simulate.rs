@@ -43,35 +43,20 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     let prepared = scenario.prepare().map_err(anyhow::Error::msg)?;
     let (response, trace) = simulate_traced(&prepared, kind, &design, &[0.0; N_STATE]);
     if let Some(path) = &args.trace {
-        write_trace(path, &trace)
-            .with_context(|| format!("cannot write trace {}", path.display()))?;
+        write_trace(path, &trace).with_context(|| format!("cannot write trace {}", path.display()))?;
     }
-    let report = report_json(
-        &response,
-        &[Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
-        &ConstraintSpec::paper(),
-    );
+    let report = report_json(&response, &[Metric::MAX_SEAT_ACC, Metric::MAX_ROLL], &ConstraintSpec::paper());
     println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(())
 }
 
 /// `{"objectives": {..}, "constraints": {..}, "metrics": {..}}` for one response.
-pub fn report_json(
-    response: &Response,
-    objectives: &[Metric],
-    constraints: &[ConstraintSpec],
-) -> Value {
-    let objectives: Map<String, Value> = objectives
-        .iter()
-        .map(|m| (m.name().to_string(), json!(m.value(response))))
-        .collect();
-    let constraints: Map<String, Value> = constraints
-        .iter()
-        .map(|c| (c.name.clone(), json!(c.value(response))))
-        .collect();
-    let metrics: Map<String, Value> = Metric::all()
-        .map(|m| (m.name().to_string(), json!(m.value(response))))
-        .collect();
+pub fn report_json(response: &Response, objectives: &[Metric], constraints: &[ConstraintSpec]) -> Value {
+    let objectives: Map<String, Value> =
+        objectives.iter().map(|m| (m.name().to_string(), json!(m.value(response)))).collect();
+    let constraints: Map<String, Value> =
+        constraints.iter().map(|c| (c.name.clone(), json!(c.value(response)))).collect();
+    let metrics: Map<String, Value> = Metric::all().map(|m| (m.name().to_string(), json!(m.value(response)))).collect();
     json!({ "objectives": objectives, "constraints": constraints, "metrics": metrics })
 }
 

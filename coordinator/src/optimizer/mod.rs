@@ -52,37 +52,19 @@ impl Default for Nsga2Params {
 impl Nsga2Params {
     pub fn validate(&self) -> Result<(), String> {
         if self.pop_size < 4 {
-            return Err(format!(
-                "pop_size must be at least 4, got {}",
-                self.pop_size
-            ));
+            return Err(format!("pop_size must be at least 4, got {}", self.pop_size));
         }
         if self.generations == 0 {
             return Err("generations must be at least 1".into());
         }
-        if self
-            .max_evaluations
-            .is_some_and(|m| m < self.pop_size as u64)
-        {
+        if self.max_evaluations.is_some_and(|m| m < self.pop_size as u64) {
             return Err("max_evaluations must cover at least the initial population".into());
         }
         let probabilities = [
-            (
-                "crossover probability p_c",
-                Some(self.crossover.probability),
-            ),
-            (
-                "crossover variable probability",
-                Some(self.crossover.variable_probability),
-            ),
-            (
-                "mutation probability per offspring",
-                Some(self.mutation.probability),
-            ),
-            (
-                "mutation probability p_m",
-                self.mutation.variable_probability,
-            ),
+            ("crossover probability p_c", Some(self.crossover.probability)),
+            ("crossover variable probability", Some(self.crossover.variable_probability)),
+            ("mutation probability per offspring", Some(self.mutation.probability)),
+            ("mutation probability p_m", self.mutation.variable_probability),
         ];
         for (name, p) in probabilities {
             if let Some(p) = p
@@ -91,10 +73,8 @@ impl Nsga2Params {
                 return Err(format!("{name} must be within [0, 1], got {p}"));
             }
         }
-        for (name, eta) in [
-            ("crossover index eta_c", self.crossover.eta),
-            ("mutation index eta_m", self.mutation.eta),
-        ] {
+        for (name, eta) in [("crossover index eta_c", self.crossover.eta), ("mutation index eta_m", self.mutation.eta)]
+        {
             if !(eta.is_finite() && eta >= 0.0) {
                 return Err(format!("{name} must be a finite number >= 0, got {eta}"));
             }
@@ -140,12 +120,7 @@ impl Individual {
                     s.objectives.len(),
                     s.constraints.len()
                 ))
-            } else if !s
-                .objectives
-                .iter()
-                .chain(&s.constraints)
-                .all(|v| v.is_finite())
-            {
+            } else if !s.objectives.iter().chain(&s.constraints).all(|v| v.is_finite()) {
                 Err("evaluation returned a non-finite value".into())
             } else {
                 Ok(s)
@@ -225,18 +200,15 @@ impl Nsga2 {
         params.validate()?;
         for (i, &(lo, hi)) in bounds.iter().enumerate() {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(format!(
-                    "variable {i}: lower bound {lo} must be below upper bound {hi}"
-                ));
+                return Err(format!("variable {i}: lower bound {lo} must be below upper bound {hi}"));
             }
         }
         if bounds.is_empty() || n_objectives == 0 {
             return Err("a problem needs at least one variable and one objective".into());
         }
         let mut rng = RandomStream::new(params.seed);
-        let pending: Vec<Vec<f64>> = (0..params.pop_size)
-            .map(|_| bounds.iter().map(|&(lo, hi)| rng.uniform(lo, hi)).collect())
-            .collect();
+        let pending: Vec<Vec<f64>> =
+            (0..params.pop_size).map(|_| bounds.iter().map(|&(lo, hi)| rng.uniform(lo, hi)).collect()).collect();
         let results = vec![None; pending.len()];
         let missing = pending.len();
         Ok(Self {
@@ -290,10 +262,7 @@ impl Nsga2 {
             .enumerate()
             .filter(|(_, (_, r))| r.is_none())
             .map(|(i, (x, _))| Candidate {
-                id: CandidateId {
-                    generation: self.generation,
-                    index: i as u32,
-                },
+                id: CandidateId { generation: self.generation, index: i as u32 },
                 x: x.clone(),
             })
             .collect()
@@ -305,10 +274,7 @@ impl Nsga2 {
         if id.generation != self.generation || self.pending.is_empty() {
             return Err(TellError::WrongGeneration(id, self.generation));
         }
-        let slot = self
-            .results
-            .get_mut(id.index as usize)
-            .ok_or(TellError::UnknownCandidate(id))?;
+        let slot = self.results.get_mut(id.index as usize).ok_or(TellError::UnknownCandidate(id))?;
         if slot.is_some() {
             return Err(TellError::AlreadyTold(id));
         }
@@ -334,17 +300,11 @@ impl Nsga2 {
     /// Elitist survival of parents + offspring, then the next offspring.
     fn advance(&mut self) {
         let mut merged = std::mem::take(&mut self.population);
-        merged.extend(
-            self.results
-                .drain(..)
-                .map(|r| r.expect("all results present")),
-        );
+        merged.extend(self.results.drain(..).map(|r| r.expect("all results present")));
         self.population = survive(merged, self.params.pop_size);
         self.pending.clear();
-        let budget_left = self
-            .params
-            .max_evaluations
-            .is_none_or(|m| self.evaluations + self.params.pop_size as u64 <= m);
+        let budget_left =
+            self.params.max_evaluations.is_none_or(|m| self.evaluations + self.params.pop_size as u64 <= m);
         if (self.generation as usize) < self.params.generations && budget_left {
             self.generation += 1;
             self.pending = self.make_offspring();
@@ -355,11 +315,9 @@ impl Nsga2 {
 
     fn make_offspring(&mut self) -> Vec<Vec<f64>> {
         let n = self.params.pop_size;
-        let (population, rng, bounds, params) =
-            (&self.population, &mut self.rng, &self.bounds, &self.params);
+        let (population, rng, bounds, params) = (&self.population, &mut self.rng, &self.bounds, &self.params);
         // Offspring already made, and the parents, by a 64-bit digest of their bits.
-        let mut seen: HashSet<u64, BuildHasherDefault<FastHasher>> = if params.eliminate_duplicates
-        {
+        let mut seen: HashSet<u64, BuildHasherDefault<FastHasher>> = if params.eliminate_duplicates {
             population.iter().map(|p| digest(&p.x)).collect()
         } else {
             HashSet::default()
@@ -378,16 +336,11 @@ impl Nsga2 {
             for pair in contestants.chunks_exact(4) {
                 let a = tournament(population, pair[0], pair[1], rng);
                 let b = tournament(population, pair[2], pair[3], rng);
-                let (mut c1, mut c2) =
-                    params
-                        .crossover
-                        .cross(&population[a].x, &population[b].x, bounds, rng);
+                let (mut c1, mut c2) = params.crossover.cross(&population[a].x, &population[b].x, bounds, rng);
                 params.mutation.mutate(&mut c1, bounds, rng);
                 params.mutation.mutate(&mut c2, bounds, rng);
                 for child in [c1, c2] {
-                    if offspring.len() < n
-                        && (!params.eliminate_duplicates || seen.insert(digest(&child)))
-                    {
+                    if offspring.len() < n && (!params.eliminate_duplicates || seen.insert(digest(&child))) {
                         offspring.push(child);
                     }
                 }
@@ -398,21 +351,14 @@ impl Nsga2 {
         }
         // Still short after every retry: accept duplicates rather than stall.
         while offspring.len() < n {
-            offspring.push(
-                self.population[offspring.len() % self.population.len()]
-                    .x
-                    .clone(),
-            );
+            offspring.push(self.population[offspring.len() % self.population.len()].x.clone());
         }
         offspring
     }
 
     /// The non-dominated feasible members of the population.
     pub fn front(&self) -> Vec<&Individual> {
-        self.population
-            .iter()
-            .filter(|p| p.rank == 0 && p.is_feasible())
-            .collect()
+        self.population.iter().filter(|p| p.rank == 0 && p.is_feasible()).collect()
     }
 }
 
@@ -472,17 +418,12 @@ pub fn survive(mut merged: Vec<Individual>, n: usize) -> Vec<Individual> {
     let mut keep = vec![false; merged.len()];
     let mut kept = 0;
     for rank in 0..n_fronts {
-        let front: Vec<usize> = (0..merged.len())
-            .filter(|&i| merged[i].rank == rank)
-            .collect();
+        let front: Vec<usize> = (0..merged.len()).filter(|&i| merged[i].rank == rank).collect();
         if kept + front.len() <= n {
             front.iter().for_each(|&i| keep[i] = true);
             kept += front.len();
         } else {
-            let points: Vec<&[f64]> = front
-                .iter()
-                .map(|&i| merged[i].objectives.as_slice())
-                .collect();
+            let points: Vec<&[f64]> = front.iter().map(|&i| merged[i].objectives.as_slice()).collect();
             for j in sorting::prune_by_crowding(&points, n - kept) {
                 keep[front[j]] = true;
             }
@@ -492,12 +433,7 @@ pub fn survive(mut merged: Vec<Individual>, n: usize) -> Vec<Individual> {
             break;
         }
     }
-    merged
-        .into_iter()
-        .zip(keep)
-        .filter(|(_, k)| *k)
-        .map(|(p, _)| p)
-        .collect()
+    merged.into_iter().zip(keep).filter(|(_, k)| *k).map(|(p, _)| p).collect()
 }
 
 /// Sets `rank` (constrained domination) and `crowding` (within each front) of every member.

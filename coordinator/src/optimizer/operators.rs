@@ -21,10 +21,7 @@ fn portable_pow(x: f64, y: f64) -> f64 {
     }
     // Roots 1/2^k (eta + 1 = 16 for the default eta_c = 15) by k square roots, exact per step.
     let inverse = 1.0 / y;
-    if inverse == inverse.trunc()
-        && (1.0..=64.0).contains(&inverse)
-        && (inverse as u32).is_power_of_two()
-    {
+    if inverse == inverse.trunc() && (1.0..=64.0).contains(&inverse) && (inverse as u32).is_power_of_two() {
         return (0..(inverse as u32).trailing_zeros()).fold(x, |r, _| r.sqrt());
     }
     libm::exp(y * libm::log(x))
@@ -61,23 +58,13 @@ mod tests {
 
 impl Default for SimulatedBinaryCrossover {
     fn default() -> Self {
-        Self {
-            eta: 15.0,
-            probability: 0.9,
-            variable_probability: 0.5,
-        }
+        Self { eta: 15.0, probability: 0.9, variable_probability: 0.5 }
     }
 }
 
 impl SimulatedBinaryCrossover {
     /// Two children of two parents, within `bounds`.
-    pub fn cross(
-        &self,
-        a: &[f64],
-        b: &[f64],
-        bounds: &[(f64, f64)],
-        rng: &mut RandomStream,
-    ) -> (Vec<f64>, Vec<f64>) {
+    pub fn cross(&self, a: &[f64], b: &[f64], bounds: &[(f64, f64)], rng: &mut RandomStream) -> (Vec<f64>, Vec<f64>) {
         let (mut c1, mut c2) = (a.to_vec(), b.to_vec());
         if !rng.chance(self.probability) {
             return (c1, c2);
@@ -86,11 +73,7 @@ impl SimulatedBinaryCrossover {
             if !rng.chance(self.variable_probability) {
                 continue;
             }
-            let (y1, y2) = if a[i] < b[i] {
-                (a[i], b[i])
-            } else {
-                (b[i], a[i])
-            };
+            let (y1, y2) = if a[i] < b[i] { (a[i], b[i]) } else { (b[i], a[i]) };
             let delta = y2 - y1;
             if delta <= 1e-14 || lo == hi {
                 continue;
@@ -131,11 +114,7 @@ pub struct PolynomialMutation {
 
 impl Default for PolynomialMutation {
     fn default() -> Self {
-        Self {
-            eta: 20.0,
-            probability: 0.9,
-            variable_probability: None,
-        }
+        Self { eta: 20.0, probability: 0.9, variable_probability: None }
     }
 }
 

@@ -27,11 +27,7 @@ pub fn constrained_dominates(a_f: &[f64], a_cv: f64, b_f: &[f64], b_cv: f64) -> 
 }
 
 fn lexicographic(a: &[f64], b: &[f64]) -> Ordering {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| x.total_cmp(y))
-        .find(|o| o.is_ne())
-        .unwrap_or(Ordering::Equal)
+    a.iter().zip(b).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(Ordering::Equal)
 }
 
 /// Pareto rank (0 = first front) of every point. Two objectives take an O(N log N) path;
@@ -40,16 +36,8 @@ pub fn non_dominated_ranks(points: &[&[f64]]) -> Vec<usize> {
     let mut ranks = vec![0; points.len()];
     if points.first().is_some_and(|p| p.len() == 2) {
         // Lexicographic order: no point can be dominated by one that comes after it.
-        let mut sorted: Vec<(f64, f64, usize)> = points
-            .iter()
-            .enumerate()
-            .map(|(i, p)| (p[0], p[1], i))
-            .collect();
-        sorted.sort_unstable_by(|a, b| {
-            a.0.total_cmp(&b.0)
-                .then(a.1.total_cmp(&b.1))
-                .then(a.2.cmp(&b.2))
-        });
+        let mut sorted: Vec<(f64, f64, usize)> = points.iter().enumerate().map(|(i, p)| (p[0], p[1], i)).collect();
+        sorted.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)).then(a.2.cmp(&b.2)));
         // Each front's last member has the front's smallest f2. "Front k dominates p" is monotone in
         // k, so a binary search over the fronts' last members finds p's front.
         let mut last: Vec<(f64, f64)> = Vec::new();
@@ -84,9 +72,7 @@ pub fn non_dominated_ranks(points: &[&[f64]]) -> Vec<usize> {
 /// Ranks under constrained domination: feasible points by Pareto rank, then the infeasible ones,
 /// one front per distinct total violation in increasing order.
 pub fn constrained_ranks(points: &[&[f64]], violations: &[f64]) -> Vec<usize> {
-    let feasible: Vec<usize> = (0..points.len())
-        .filter(|&i| violations[i] <= 0.0)
-        .collect();
+    let feasible: Vec<usize> = (0..points.len()).filter(|&i| violations[i] <= 0.0).collect();
     let feasible_points: Vec<&[f64]> = feasible.iter().map(|&i| points[i]).collect();
     let mut ranks = vec![0; points.len()];
     let mut n_fronts = 0;
@@ -244,16 +230,7 @@ mod tests {
     #[test]
     fn golden_ranks_and_crowding_distances() {
         // A fixed matrix worked by hand: three fronts, with a duplicate and ties.
-        let f = [
-            [1.0, 5.0],
-            [2.0, 3.0],
-            [3.0, 2.0],
-            [5.0, 1.0],
-            [2.0, 4.0],
-            [4.0, 3.0],
-            [2.0, 3.0],
-            [6.0, 6.0],
-        ];
+        let f = [[1.0, 5.0], [2.0, 3.0], [3.0, 2.0], [5.0, 1.0], [2.0, 4.0], [4.0, 3.0], [2.0, 3.0], [6.0, 6.0]];
         let ranks = non_dominated_ranks(&rows(&f));
         assert_eq!(ranks, vec![0, 0, 0, 0, 1, 1, 0, 2]);
         let front0: Vec<&[f64]> = [0, 1, 2, 3, 6].iter().map(|&i| f[i].as_slice()).collect();
@@ -291,11 +268,7 @@ mod tests {
             assert_eq!(non_dominated_ranks(&p), reference_ranks(&p), "2-D, n = {n}");
             let three: Vec<[f64; 3]> = (0..n).map(|_| [next(), next(), next()]).collect();
             let p3: Vec<&[f64]> = three.iter().map(|r| r.as_slice()).collect();
-            assert_eq!(
-                non_dominated_ranks(&p3),
-                reference_ranks(&p3),
-                "3-D, n = {n}"
-            );
+            assert_eq!(non_dominated_ranks(&p3), reference_ranks(&p3), "3-D, n = {n}");
         }
     }
 }
