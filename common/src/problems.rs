@@ -326,19 +326,23 @@ impl Problem for SuspensionProblem {
     }
 }
 
+/// The suspension problem as data.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SuspensionSpec {
+    pub kind: SuspensionKind,
+    pub scenario: Scenario,
+    pub design_space: DesignSpaceConfig,
+    pub objectives: Vec<Metric>,
+    pub constraints: Vec<ConstraintSpec>,
+}
+
 /// A problem as data: what the coordinator sends to workers so they can build the same problem.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum ProblemSpec {
     /// A benchmark by name (`zdt1`, `osy`, ...).
     Benchmark(String),
     /// The suspension problem.
-    Suspension {
-        kind: SuspensionKind,
-        scenario: Scenario,
-        design_space: DesignSpaceConfig,
-        objectives: Vec<Metric>,
-        constraints: Vec<ConstraintSpec>,
-    },
+    Suspension(Box<SuspensionSpec>),
     /// A problem for testing deployments (see [`Diagnostic`]).
     Diagnostic(Diagnostic),
 }
@@ -349,7 +353,8 @@ impl ProblemSpec {
             ProblemSpec::Benchmark(name) => Benchmark::from_name(name)
                 .map(|b| Box::new(b) as Box<dyn Problem>)
                 .ok_or_else(|| format!("unknown benchmark `{name}`")),
-            ProblemSpec::Suspension { kind, scenario, design_space, objectives, constraints } => {
+            ProblemSpec::Suspension(spec) => {
+                let SuspensionSpec { kind, scenario, design_space, objectives, constraints } = spec.as_ref();
                 check_integrator(*kind, scenario.sim.integrator)?;
                 if objectives.is_empty() {
                     return Err("the suspension problem needs at least one objective".into());

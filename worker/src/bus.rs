@@ -58,7 +58,11 @@ impl BusArgs {
 
     /// Opens the session; fails with the endpoints named when no router can be reached.
     pub async fn open(&self) -> Result<zenoh::Session> {
-        let config = self.config()?;
+        self.open_with(self.config()?).await
+    }
+
+    /// Opens a session with a configuration made by [`Self::config`].
+    pub async fn open_with(&self, config: zenoh::Config) -> Result<zenoh::Session> {
         zenoh::open(config).await.map_err(|e| anyhow::anyhow!("{e}")).with_context(|| {
             if self.connect.is_empty() {
                 "cannot open a Zenoh session".to_string()

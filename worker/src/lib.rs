@@ -349,6 +349,7 @@ async fn serve_run(
                 if n_leases == 0 {
                     info!(run = %run, candidates = n, "first lease");
                 }
+                tracing::debug!(run = %run, lease = lease.lease, candidates = n, "lease received");
                 n_leases += 1;
                 n_evaluated += n as u64;
                 let start = Instant::now();

@@ -45,10 +45,17 @@ async fn main_async(args: Args) -> ExitCode {
         name: args.name.clone(),
         ..Default::default()
     };
-    // An unreachable router is retried with backoff: workers may start before it.
+    // A bad configuration is fatal; an unreachable router is retried: workers may start first.
+    let config = match args.bus.config() {
+        Ok(c) => c,
+        Err(e) => {
+            error!("{e:#}");
+            return ExitCode::FAILURE;
+        }
+    };
     let mut backoff = Duration::from_millis(500);
     let session = loop {
-        match args.bus.open().await {
+        match args.bus.open_with(config.clone()).await {
             Ok(s) => break s,
             Err(e) => {
                 warn!("{e:#}; retrying in {:.1} s", backoff.as_secs_f64());

@@ -20,7 +20,7 @@ enum Command {
     /// Simulate one design over a road and print its objectives, constraints and metrics as JSON.
     Simulate(simulate::SimulateArgs),
     /// Optimise a problem with NSGA-II and write the front and history into --out.
-    Run(run::RunArgs),
+    Run(Box<run::RunArgs>),
     /// Run a Zenoh router (what zenohd is, without plugins), e.g. for tests and small setups.
     Router(router::RouterArgs),
     /// Measure the simulator's and the optimizer's speed and print a table.
@@ -31,7 +31,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(args) => simulate::run(args),
         Command::Bench(args) => bench::run(args),
-        Command::Run(args) => run::run(args),
+        Command::Run(args) => run::run(*args),
         Command::Router(args) => router::run(args),
     }
 }

@@ -7,7 +7,7 @@ use clap::Args;
 
 use common::design::SuspensionKind;
 use common::metrics::{ConstraintSpec, Metric};
-use common::problems::{Benchmark, Diagnostic, ProblemSpec};
+use common::problems::{Benchmark, Diagnostic, ProblemSpec, SuspensionSpec};
 use worker::bus::BusArgs;
 
 use crate::bus::{BusSettings, ZenohEvaluator, new_run_id};
@@ -116,13 +116,13 @@ pub fn problem_spec(args: &RunArgs, config: &RunConfig) -> Result<ProblemSpec> {
         return Ok(ProblemSpec::Benchmark(name.to_string()));
     }
     match name {
-        "suspension" => Ok(ProblemSpec::Suspension {
+        "suspension" => Ok(ProblemSpec::Suspension(Box::new(SuspensionSpec {
             kind: args.suspension.parse::<SuspensionKind>().map_err(anyhow::Error::msg)?,
             scenario: config.scenario()?,
             design_space: config.design_space.clone(),
             objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
             constraints: ConstraintSpec::paper(),
-        }),
+        }))),
         "diagnostic" => Ok(ProblemSpec::Diagnostic(Diagnostic {
             n_vars: args.diagnostic_vars,
             busy_us: args.diagnostic_busy_us,
