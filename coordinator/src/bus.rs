@@ -41,10 +41,13 @@ pub struct BusSettings {
     pub hold: Duration,
     /// Leases of a candidate that may die with their worker before it is marked failed.
     pub max_attempts: u32,
-    /// How long the last worker may be gone (a router restart) before its leases count as lost.
+    /// How long a worker that vanished while the router was away may take to come back before its
+    /// leases count as lost with it.
     pub mass_loss_grace: Duration,
     /// Largest encoded lease, bytes (kept under Zenoh's 64 KiB batch, so no fragmentation).
     pub max_lease_bytes: usize,
+    /// The session is a client of a router (`--connect`), which may restart.
+    pub client_of_router: bool,
 }
 
 impl Default for BusSettings {
@@ -57,6 +60,7 @@ impl Default for BusSettings {
             max_attempts: 3,
             mass_loss_grace: Duration::from_secs(10),
             max_lease_bytes: 48 * 1024,
+            client_of_router: false,
         }
     }
 }
@@ -74,6 +78,8 @@ pub struct BusCounters {
     pub requeued_deadline: u64,
     /// Candidates re-queued because their worker left the bus.
     pub requeued_lost_worker: u64,
+    /// Candidates re-queued because this coordinator lost its router (their workers may be fine).
+    pub requeued_router_lost: u64,
     /// Candidates marked failed after killing `max_attempts` workers.
     pub poisoned: u64,
     /// Messages refused, by kind (foreign, malformed, oversized, version, unexpected, digest).
@@ -153,7 +159,9 @@ impl ZenohEvaluator {
                     let _ = query.reply(query.key_expr().clone(), meta_bytes.clone()).await;
                 }
             });
-            let state = Dispatcher::new(run.clone(), digest, n_vars, settings, counters.clone(), alive_workers.clone());
+            let mut state =
+                Dispatcher::new(run.clone(), digest, n_vars, settings, counters.clone(), alive_workers.clone());
+            state.session = Some(session.clone());
             let dispatcher = tokio::spawn(state.run(pulls, workers, command_rx));
             // Announce the run last, once every queryable is in place.
             let token = session.liveliness().declare_token(keys::coordinator(&run)).await.map_err(zerr)?;
@@ -246,6 +254,14 @@ impl Drop for ZenohEvaluator {
     }
 }
 
+/// Why a lease's candidates go back to the queue.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Requeue {
+    Deadline,
+    WorkerLost,
+    RouterLost,
+}
+
 struct Lease {
     worker: String,
     generation: u32,
@@ -291,12 +307,15 @@ struct Dispatcher {
     held: VecDeque<HeldPull>,
     alive: HashSet<String>,
     workers: HashMap<String, WorkerState>,
-    /// Workers gone while no other was alive: maybe a router restart. (since, their leases' items)
+    /// Workers gone while we had lost the router: maybe only the router restarted.
+    /// (since, their leases' items)
     suspects: HashMap<String, (Instant, Vec<u32>)>,
     /// Run-wide smoothed time per candidate per thread, s.
     seconds_per_candidate: Option<f64>,
     logged_refusals: HashSet<String>,
     last_idle_log: Option<Instant>,
+    /// The coordinator's session, to tell a worker's death from our own loss of the router.
+    session: Option<zenoh::Session>,
 }
 
 impl Dispatcher {
@@ -327,6 +346,7 @@ impl Dispatcher {
             seconds_per_candidate: None,
             logged_refusals: HashSet::new(),
             last_idle_log: None,
+            session: None,
         }
     }
 
@@ -349,7 +369,10 @@ impl Dispatcher {
                     Err(_) => break,
                 },
                 sample = workers.recv_async() => match sample {
-                    Ok(s) => self.on_liveliness(s.key_expr().as_str(), s.kind()),
+                    Ok(s) => {
+                        let router_lost = self.router_lost().await;
+                        self.on_liveliness(s.key_expr().as_str(), s.kind(), router_lost)
+                    }
                     Err(_) => break,
                 },
                 command = commands.recv(), if done_until.is_none() => match command {
@@ -558,7 +581,8 @@ impl Dispatcher {
     }
 
     /// Puts a lease's unrecorded candidates back at the front of the queue.
-    fn requeue(&mut self, items: &[u32], died: bool) {
+    fn requeue(&mut self, items: &[u32], why: Requeue) {
+        let died = why == Requeue::WorkerLost;
         let max_attempts = self.settings.max_attempts;
         let mut poisoned = Vec::new();
         let Some(state) = self.generation.as_mut() else { return };
@@ -578,7 +602,11 @@ impl Dispatcher {
             requeued += 1;
         }
         let generation = state.generation;
-        self.count(|c| if died { c.requeued_lost_worker += requeued } else { c.requeued_deadline += requeued });
+        self.count(|c| match why {
+            Requeue::WorkerLost => c.requeued_lost_worker += requeued,
+            Requeue::Deadline => c.requeued_deadline += requeued,
+            Requeue::RouterLost => c.requeued_router_lost += requeued,
+        });
         for i in poisoned {
             warn!(run = %self.run, generation, candidate = i, "candidate lost {max_attempts} workers: marked failed");
             self.count(|c| c.poisoned += 1);
@@ -587,7 +615,14 @@ impl Dispatcher {
         }
     }
 
-    fn on_liveliness(&mut self, key: &str, kind: SampleKind) {
+    /// True when this coordinator is a client that has lost its router: then workers vanish from
+    /// its view without having died.
+    async fn router_lost(&self) -> bool {
+        let Some(session) = &self.session else { return false };
+        self.settings.client_of_router && session.info().routers_zid().await.next().is_none()
+    }
+
+    fn on_liveliness(&mut self, key: &str, kind: SampleKind, router_lost: bool) {
         let Some(worker) = keys::worker_of(key).map(str::to_string) else { return };
         match kind {
             SampleKind::Put => {
@@ -614,12 +649,12 @@ impl Dispatcher {
                     }
                 }
                 warn!(run = %self.run, worker = %worker, workers = self.alive.len(), requeued = items.len(), "worker left");
-                if self.alive.is_empty() && !items.is_empty() {
-                    // Everyone left at once: maybe the router. Re-queue now, judge later.
-                    self.requeue(&items, false);
+                if router_lost && !items.is_empty() {
+                    // We lost the router, not necessarily the worker. Re-queue now, judge later.
+                    self.requeue(&items, Requeue::RouterLost);
                     self.suspects.insert(worker, (Instant::now(), items));
                 } else {
-                    self.requeue(&items, true);
+                    self.requeue(&items, Requeue::WorkerLost);
                 }
             }
         }
@@ -634,7 +669,7 @@ impl Dispatcher {
             let lease = self.leases.remove(&id).expect("listed above");
             self.expired.insert(id);
             warn!(run = %self.run, worker = %lease.worker, lease = id, "lease deadline passed: re-queueing {} candidates", lease.items.len());
-            self.requeue(&lease.items, false);
+            self.requeue(&lease.items, Requeue::Deadline);
         }
         // The last workers did not come back: their leases count as lost with them.
         let grace = self.settings.mass_loss_grace;

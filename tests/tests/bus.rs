@@ -220,6 +220,7 @@ fn bad_messages_and_other_versions_are_refused_and_the_run_is_unaffected() {
     let args = diagnostic_args("41", "20000");
     let mut coord = coordinator(port, &args, &dir.join("bus"), &dir, "coordinator", &[]);
     coord.wait_for_log("run announced on the bus", LONG);
+    coord.wait_for_log("waiting for workers: none connected", LONG);
     let log = coord.log_text();
     let run = log.split("run=").nth(1).unwrap().split_whitespace().next().unwrap().to_string();
     let answers = tokio::runtime::Runtime::new().unwrap().block_on(async {
@@ -267,4 +268,65 @@ fn workers_refuse_nothing_they_cannot_reach_and_stop_cleanly_on_sigterm() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("cannot reach a Zenoh router at tcp/127.0.0.1:"), "{err}");
+}
+
+#[test]
+fn a_candidate_that_kills_its_workers_is_marked_failed_and_the_run_goes_on() {
+    let dir = scratch("poison");
+    let port = free_port();
+    let _router = router(port, &dir, "router");
+    // Designs with x1 < 0.06 abort the process that evaluates them; a supervisor restarts workers,
+    // as a container restart policy would.
+    let args: Vec<String> = [
+        "--problem",
+        "diagnostic",
+        "--diagnostic-vars",
+        "4",
+        "--diagnostic-abort-below",
+        "0.06",
+        "--pop",
+        "24",
+        "--generations",
+        "2",
+        "--seed",
+        "51",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut coord = coordinator(port, &args, &dir.join("bus"), &dir, "coordinator", &[]);
+    let mut slots: Vec<Proc> = (0..3).map(|i| worker(port, &dir, &format!("w{i}-0"), &[])).collect();
+    let mut restarts = 0;
+    let deadline = std::time::Instant::now() + LONG;
+    while coord.is_running() {
+        assert!(std::time::Instant::now() < deadline, "run did not finish; {}", coord.log_text());
+        for (i, slot) in slots.iter_mut().enumerate() {
+            if !slot.is_running() {
+                restarts += 1;
+                *slot = worker(port, &dir, &format!("w{i}-{restarts}"), &[]);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
+    let deaths = restarts + slots.iter_mut().map(|s| !s.is_running()).filter(|dead| *dead).count();
+    let json = front_json(&dir.join("bus"));
+    let poisoned = json["transport"]["poisoned"].as_u64().unwrap();
+    assert!(poisoned >= 1, "{json}");
+    // Each poisoned candidate was in 3 lost leases: the first may be shared, the next two are its own.
+    assert!(deaths as u64 > 2 * poisoned, "{poisoned} poisoned candidates but only {deaths} deaths");
+    let failed = &json["failed_evaluations"];
+    let lost: u64 = failed
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, _)| k.contains("lost 3 workers"))
+        .map(|(_, v)| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(lost, poisoned, "{failed}");
+    assert_eq!(json["transport"]["results"].as_u64().unwrap(), 48, "every candidate recorded once");
+    // No design on the front is one that killed its workers.
+    for design in json["front"].as_array().unwrap() {
+        assert!(design["variables"]["x1"].as_f64().unwrap() >= 0.06);
+    }
 }

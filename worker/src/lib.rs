@@ -94,10 +94,12 @@ pub async fn serve(
     info!(worker = %wid, threads, "worker started");
     let mut carry: Option<(String, ResultBatch)> = None;
     let mut last_wait_log: Option<Instant> = None;
+    // A finished run's coordinator stays on the bus a moment to tell everyone; do not rejoin it.
+    let mut finished: std::collections::HashSet<String> = std::collections::HashSet::new();
     loop {
         let run = tokio::select! {
             _ = shutdown.as_mut() => return Ok(ServeEnd::Shutdown),
-            run = find_run(&session, options.run.as_deref()) => run,
+            run = find_run(&session, options.run.as_deref(), &finished) => run,
         };
         let Some(run) = run else {
             if last_wait_log.is_none_or(|t| t.elapsed() > Duration::from_secs(30)) {
@@ -114,6 +116,7 @@ pub async fn serve(
         match serve_run(&session, &run, &wid, threads, &options, kept, shutdown.as_mut()).await? {
             RunEnd::Finished => {
                 info!(run = %run, "run finished");
+                finished.insert(run);
                 if options.once {
                     return Ok(ServeEnd::RunEnded);
                 }
@@ -128,7 +131,11 @@ pub async fn serve(
 }
 
 /// A random active run (or the requested one, once it is active).
-async fn find_run(session: &zenoh::Session, wanted: Option<&str>) -> Option<String> {
+async fn find_run(
+    session: &zenoh::Session,
+    wanted: Option<&str>,
+    finished: &std::collections::HashSet<String>,
+) -> Option<String> {
     let replies = session.liveliness().get(keys::all_coordinators()).timeout(Duration::from_secs(2)).await.ok()?;
     let mut runs = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
@@ -140,6 +147,7 @@ async fn find_run(session: &zenoh::Session, wanted: Option<&str>) -> Option<Stri
     }
     runs.sort();
     runs.dedup();
+    runs.retain(|r| !finished.contains(r));
     match wanted {
         Some(w) => runs.into_iter().find(|r| r == w),
         // A random pick spreads workers over concurrent runs.
@@ -206,22 +214,29 @@ async fn evaluate(problem: &Arc<dyn Problem>, items: Vec<WorkItem>, threads: usi
     tokio::task::spawn_blocking(move || {
         let lanes = common::simulate::LANES;
         let chunk = items.len().div_ceil(threads).div_ceil(lanes).max(1) * lanes;
-        let evaluations: Vec<common::problems::Evaluation> = std::thread::scope(|scope| {
-            let handles: Vec<_> = items
-                .chunks(chunk)
-                .map(|part| {
-                    let problem = &problem;
-                    scope.spawn(move || problem.evaluate_batch(&part.iter().map(|w| w.x.clone()).collect::<Vec<_>>()))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .zip(items.chunks(chunk))
-                .flat_map(|(h, part)| {
-                    h.join().unwrap_or_else(|_| vec![Err("the evaluation panicked".into()); part.len()])
-                })
-                .collect()
-        });
+        let evaluations: Vec<common::problems::Evaluation> = if chunk >= items.len() {
+            // One chunk: evaluate on this (blocking-pool) thread.
+            problem.evaluate_batch(&items.iter().map(|w| w.x.clone()).collect::<Vec<_>>())
+        } else {
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = items
+                    .chunks(chunk)
+                    .map(|part| {
+                        let problem = &problem;
+                        scope.spawn(move || {
+                            problem.evaluate_batch(&part.iter().map(|w| w.x.clone()).collect::<Vec<_>>())
+                        })
+                    })
+                    .collect();
+                handles
+                    .into_iter()
+                    .zip(items.chunks(chunk))
+                    .flat_map(|(h, part)| {
+                        h.join().unwrap_or_else(|_| vec![Err("the evaluation panicked".into()); part.len()])
+                    })
+                    .collect()
+            })
+        };
         items
             .iter()
             .zip(evaluations)
@@ -263,7 +278,7 @@ async fn serve_run(
         session.liveliness().declare_token(keys::worker(run, wid)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     info!(run = %run, problem = %problem.id(), "serving run");
     let mut seconds_per_candidate = 0.0f64;
-    let (mut n_leases, mut n_evaluated) = (0u64, 0u64);
+    let (mut n_leases, mut n_evaluated, mut busy_seconds) = (0u64, 0u64, 0.0f64);
     let mut silent_since: Option<Instant> = None;
     let mut backoff = Duration::from_millis(50);
     loop {
@@ -354,14 +369,10 @@ async fn serve_run(
                 n_evaluated += n as u64;
                 let start = Instant::now();
                 let items = evaluate(&problem, lease.items, threads).await;
-                if n > 0 {
-                    let measured = start.elapsed().as_secs_f64() * threads.min(n) as f64 / n as f64;
-                    seconds_per_candidate = if seconds_per_candidate == 0.0 {
-                        measured
-                    } else {
-                        0.7 * seconds_per_candidate + 0.3 * measured
-                    };
-                }
+                // Thread-seconds per candidate over the whole run: the small first leases, whose
+                // time is mostly overhead, weigh as little as their few candidates.
+                busy_seconds += start.elapsed().as_secs_f64() * threads.min(n) as f64;
+                seconds_per_candidate = busy_seconds / n_evaluated.max(1) as f64;
                 // An unacknowledged older batch is dropped here: its candidates were re-leased.
                 carry = Some(ResultBatch { lease: lease.lease, items });
             }

@@ -6,9 +6,16 @@ use std::time::Instant;
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 
+use anyhow::Context;
 use common::design::{DesignSpace, SuspensionKind};
-use common::problems::{Evaluation, Scores};
+use common::metrics::{ConstraintSpec, Metric};
+use common::problems::{Diagnostic, Evaluation, Problem, ProblemSpec, Scores, SuspensionSpec};
 use common::simulate::{Scenario, simulate_batch};
+use worker::bus::BusArgs;
+
+use crate::bus::{BusSettings, ZenohEvaluator, new_run_id};
+use crate::evaluator::{Evaluator, InProcessEvaluator};
+use crate::optimizer::{Candidate, CandidateId};
 
 use crate::optimizer::random::RandomStream;
 use crate::optimizer::sorting::non_dominated_ranks;
@@ -18,6 +25,7 @@ use crate::optimizer::{Nsga2, Nsga2Params};
 enum Part {
     Simulator,
     Optimizer,
+    Bus,
     All,
 }
 
@@ -125,5 +133,114 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if matches!(args.part, Part::Optimizer | Part::All) {
         bench_optimizer(&args)?;
     }
+    if matches!(args.part, Part::Bus | Part::All) {
+        bench_bus(&args)?;
+    }
+    Ok(())
+}
+
+/// Candidates of one generation for a problem, with deterministic positions.
+fn candidates(bounds: &[(f64, f64)], n: usize, generation: u32, rng: &mut RandomStream) -> Vec<Candidate> {
+    (0..n)
+        .map(|i| Candidate {
+            id: CandidateId { generation, index: i as u32 },
+            x: bounds.iter().map(|&(lo, hi)| rng.uniform(lo, hi)).collect(),
+        })
+        .collect()
+}
+
+/// Seconds to evaluate `batches` generations of `n` candidates through `evaluator`.
+fn time_batches(evaluator: &mut dyn Evaluator, problem: &dyn Problem, n: usize, batches: usize) -> Result<Vec<f64>> {
+    let mut rng = RandomStream::new(99);
+    let mut times = Vec::with_capacity(batches);
+    for g in 0..batches {
+        let cands = candidates(&problem.bounds(), n, g as u32 + 1, &mut rng);
+        let start = Instant::now();
+        let mut got = 0;
+        evaluator.evaluate(problem, &cands, &mut |_, _| got += 1)?;
+        anyhow::ensure!(got == n, "the evaluator returned {got} of {n} results");
+        times.push(start.elapsed().as_secs_f64());
+    }
+    Ok(times)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The bus: a router in this process, this process as coordinator, one worker process.
+fn bench_bus(args: &BenchArgs) -> Result<()> {
+    let runtime =
+        std::sync::Arc::new(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?);
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut router_config = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("{e}"));
+    set(&mut router_config, "mode", "\"router\"")?;
+    set(&mut router_config, "listen/endpoints", &format!("[\"{endpoint}\"]"))?;
+    set(&mut router_config, "scouting/multicast/enabled", "false")?;
+    let router =
+        runtime.block_on(async { zenoh::open(router_config).await }).map_err(|e| anyhow::anyhow!("router: {e}"))?;
+    let bus = BusArgs { connect: vec![endpoint.clone()], ..BusArgs::default() };
+    let session = runtime.block_on(bus.open())?;
+    let worker_binary = std::env::current_exe()?.with_file_name("worker");
+    let mut worker = std::process::Command::new(&worker_binary)
+        .args(["--connect", &endpoint, "--threads", "1"])
+        .env("RUST_LOG", "warn")
+        .spawn()
+        .with_context(|| format!("cannot start {}", worker_binary.display()))?;
+    let settings = BusSettings { client_of_router: true, ..BusSettings::default() };
+    let measure = |spec: ProblemSpec, n: usize, batches: usize| -> Result<(Vec<f64>, Vec<f64>)> {
+        let problem = spec.build().map_err(anyhow::Error::msg)?;
+        let n_vars = problem.bounds().len();
+        let mut zenoh_eval =
+            ZenohEvaluator::start(runtime.clone(), session.clone(), new_run_id(), spec, n_vars, settings.clone())?;
+        // Warm up: the worker finds the run, builds the problem, measures its speed.
+        time_batches(&mut zenoh_eval, problem.as_ref(), n, 3)?;
+        // Bus and direct batches alternate, so that the VM's drift hits both alike.
+        let mut direct = InProcessEvaluator::new(1);
+        let (mut bus_times, mut direct_times) = (Vec::new(), Vec::new());
+        for _ in 0..batches {
+            bus_times.extend(time_batches(&mut zenoh_eval, problem.as_ref(), n, 1)?);
+            direct_times.extend(time_batches(&mut direct, problem.as_ref(), n, 1)?);
+        }
+        zenoh_eval.finish();
+        Ok((bus_times, direct_times))
+    };
+    let zero_cost = ProblemSpec::Diagnostic(Diagnostic { n_vars: 2, busy_us: 0.0, abort_below: None });
+    println!("bus: coordinator and router in this process, one worker process with 1 thread, loopback TCP");
+    println!("| case | bus | direct, 1 thread | target |");
+    println!("|---|---|---|---|");
+    let (bus, _) = measure(zero_cost.clone(), 20_000, args.repeat.max(3))?;
+    println!(
+        "| zero-cost problem, generations of 20,000 | {:.0} evaluations/s | - | >= 200,000/s |",
+        20_000.0 / median(bus)
+    );
+    let (bus, direct) = measure(zero_cost, 100, 50 * args.repeat.max(3))?;
+    let (b, d) = (median(bus), median(direct));
+    println!(
+        "| zero-cost problem, one generation of 100 (latency) | {:.3} ms | {:.3} ms | bus adds {:.3} ms |",
+        1e3 * b,
+        1e3 * d,
+        1e3 * (b - d)
+    );
+    let suspension = ProblemSpec::Suspension(Box::new(SuspensionSpec {
+        kind: SuspensionKind::Passive,
+        scenario: Scenario::default(),
+        design_space: Default::default(),
+        objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
+        constraints: ConstraintSpec::paper(),
+    }));
+    let (bus, direct) = measure(suspension, 2_000, 4 * args.repeat.max(3))?;
+    let (b, d) = (2_000.0 / median(bus), 2_000.0 / median(direct));
+    println!(
+        "| suspension (passive), generations of 2,000 | {b:.0} evaluations/s | {d:.0} evaluations/s | bus >= 95 % of direct: {:.1} % |",
+        100.0 * b / d
+    );
+    let _ = worker.kill();
+    let _ = worker.wait();
+    drop(session);
+    drop(router);
     Ok(())
 }
