@@ -287,7 +287,7 @@ mod tests {
         assert!(err.to_string().contains("version 99") && err.to_string().contains("version 1"));
         for m in samples() {
             let bytes = encode(&m);
-            for cut in [bytes.len() - 1, bytes.len() / 2, 9] {
+            for cut in [bytes.len() - 1, bytes.len() / 2, 6.min(bytes.len() - 1)] {
                 assert!(decode(&bytes[..cut]).is_err(), "{} truncated at {cut}", m.kind());
             }
             let mut longer = bytes.clone();
