@@ -300,6 +300,21 @@ mod tests {
         assert!(decode(&huge).is_err());
     }
 
+    proptest::proptest! {
+        /// A fuzz of the decoder: any bytes, and any corruption of a real message, decode to a
+        /// message or an error, never a panic or a hang.
+        #[test]
+        fn decoding_arbitrary_bytes_never_panics(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..512), flip in 0usize..512, value in proptest::prelude::any::<u8>()) {
+            let _ = decode(&bytes);
+            for m in samples() {
+                let mut b = encode(&m);
+                let i = flip % b.len();
+                b[i] = value;
+                let _ = decode(&b);
+            }
+        }
+    }
+
     #[test]
     fn keys_name_one_run() {
         let run = "0123456789abcdef0123456789abcdef";

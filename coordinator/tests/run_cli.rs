@@ -78,36 +78,26 @@ fn writes_front_and_history_that_read_back_to_the_same_bits() {
 
 #[test]
 fn the_same_seed_gives_the_same_front_and_another_seed_does_not() {
-    let (a, b, c) = (out_dir("seed-a"), out_dir("seed-b"), out_dir("seed-c"));
-    for (dir, seed, threads) in [(&a, "3", "1"), (&b, "3", "2"), (&c, "4", "2")] {
-        run_ok(&[
-            "run",
-            "--problem",
-            "suspension",
-            "--suspension",
-            "active",
-            "--pop",
-            "16",
-            "--generations",
-            "4",
-            "--seed",
-            seed,
-            "--threads",
-            threads,
-            "--t-end",
-            "2",
-            "--out",
-            dir.to_str().unwrap(),
-            "--quiet",
-        ]);
+    let (a, b, c, d) = (out_dir("seed-a"), out_dir("seed-b"), out_dir("seed-c"), out_dir("seed-d"));
+    // In-process over Zenoh with 1 and 2 threads, another seed, and the direct evaluator.
+    let runs = [(&a, "3", "1", false), (&b, "3", "2", false), (&c, "4", "2", false), (&d, "3", "2", true)];
+    for (dir, seed, threads, direct) in runs {
+        let mut args = vec!["run", "--problem", "suspension", "--suspension", "active", "--pop", "16"];
+        args.extend(["--generations", "4", "--seed", seed, "--threads", threads, "--t-end", "2", "--quiet"]);
+        args.extend(["--out", dir.to_str().unwrap()]);
+        if direct {
+            args.push("--direct");
+        }
+        run_ok(&args);
     }
     assert_eq!(read(&a, "front.csv"), read(&b, "front.csv"), "thread count changed the front");
+    assert_eq!(read(&a, "front.csv"), read(&d, "front.csv"), "the bus changed the front");
     assert_ne!(read(&a, "front.csv"), read(&c, "front.csv"));
     assert!(read(&a, "front.csv").starts_with(
         "k_front,c_front,k_rear,c_rear,k_seat,c_seat,r_x,r_y,g_front,g_rear,max_seat_acc,max_roll,tyre_deflection,suspension_travel\n"
     ));
-    for d in [a, b, c] {
-        std::fs::remove_dir_all(&d).ok();
+    for dir in [a, b, c, d] {
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
 
