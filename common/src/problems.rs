@@ -381,12 +381,19 @@ impl ProblemSpec {
 /// evaluating process on chosen designs, to show what the system does with a design that kills
 /// its workers.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Diagnostic {
     pub n_vars: usize,
     /// CPU time burnt per evaluation, microseconds.
     pub busy_us: f64,
     /// Abort the evaluating process when x1 is below this value.
     pub abort_below: Option<f64>,
+}
+
+impl Default for Diagnostic {
+    fn default() -> Self {
+        Self { n_vars: 2, busy_us: 0.0, abort_below: None }
+    }
 }
 
 impl Problem for Diagnostic {

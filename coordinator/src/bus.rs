@@ -230,6 +230,20 @@ impl Evaluator for ZenohEvaluator {
         format!("zenoh bus, run {}", self.run)
     }
 
+    fn workers(&self) -> Option<usize> {
+        Some(self.alive_workers())
+    }
+
+    fn publish_status(&self, status: &serde_json::Value) {
+        let key = keys::status(&self.run);
+        let text = status.to_string();
+        let session = self.session.clone();
+        // Best effort, off the run loop's path: a status that cannot be delivered is not retried.
+        self.runtime.spawn(async move {
+            let _ = session.put(key, text).encoding(zenoh::bytes::Encoding::APPLICATION_JSON).await;
+        });
+    }
+
     fn report(&self) -> Option<serde_json::Value> {
         let mut value = serde_json::to_value(self.counters()).ok()?;
         value["run"] = serde_json::Value::String(self.run.clone());

@@ -80,14 +80,119 @@ impl Default for RoadConfig {
     }
 }
 
+/// What to optimise (the `[problem]` table).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProblemConfig {
+    /// zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic.
+    pub name: String,
+    /// passive, active, semi-active, or all (the three with the same seed).
+    pub suspension: String,
+}
+
+impl Default for ProblemConfig {
+    fn default() -> Self {
+        Self { name: "suspension".into(), suspension: "all".into() }
+    }
+}
+
+/// Objectives and constraints of the suspension problem (the `[objectives]` table).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObjectivesConfig {
+    /// Metrics to minimise, by name.
+    pub objectives: Vec<common::metrics::Metric>,
+    /// Constraints `metric - limit <= 0`.
+    pub constraints: Vec<common::metrics::ConstraintSpec>,
+}
+
+impl Default for ObjectivesConfig {
+    fn default() -> Self {
+        use common::metrics::{ConstraintSpec, Metric};
+        Self { objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL], constraints: ConstraintSpec::paper() }
+    }
+}
+
+/// Where evaluations run (the `[transport]` table).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TransportConfig {
+    /// Routers to connect to as a client; empty with `listen` empty is the in-process mode.
+    pub connect: Vec<String>,
+    /// Endpoints to listen on as a peer.
+    pub listen: Vec<String>,
+    /// A Zenoh configuration file (json5).
+    pub zenoh_config: Option<PathBuf>,
+    /// Allow multicast scouting.
+    pub scout: bool,
+    /// Evaluate on this process's threads without Zenoh.
+    pub direct: bool,
+    /// Evaluation threads in this process (0 = one per core).
+    pub threads: usize,
+    /// Shortest lease deadline, ms.
+    pub lease_floor_ms: u64,
+}
+
+impl Default for TransportConfig {
+    fn default() -> Self {
+        Self {
+            connect: vec![],
+            listen: vec![],
+            zenoh_config: None,
+            scout: false,
+            direct: false,
+            threads: 0,
+            lease_floor_ms: 2000,
+        }
+    }
+}
+
+/// How the chosen design of a front is picked.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pick {
+    /// The front member farthest from the line through its two extremes (normalised objectives).
+    #[default]
+    Knee,
+    /// The smallest peak seat acceleration (first objective).
+    MinSeat,
+    /// The smallest peak roll (second objective).
+    MinRoll,
+}
+
+/// What is written (the `[output]` table).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputConfig {
+    pub dir: PathBuf,
+    pub pick: Pick,
+    /// Write SVG and PNG plots.
+    pub plots: bool,
+    /// Write the complete state here after every generation, for `coordinator resume`.
+    pub checkpoint: Option<PathBuf>,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        Self { dir: PathBuf::from("out"), pick: Pick::Knee, plots: true, checkpoint: None }
+    }
+}
+
 /// Everything a run is described by. Every table is optional; an unknown key is an error.
+/// `coordinator run --print-config` prints the effective one; it is saved next to the results.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
+    pub problem: ProblemConfig,
+    pub optimizer: crate::optimizer::Nsga2Params,
     pub vehicle: VehicleParams,
     pub road: RoadConfig,
     pub simulation: SimSettings,
     pub design_space: DesignSpaceConfig,
+    pub objectives: ObjectivesConfig,
+    pub diagnostic: common::problems::Diagnostic,
+    pub transport: TransportConfig,
+    pub output: OutputConfig,
     /// Directory the config was read from, to resolve relative paths.
     #[serde(skip)]
     pub base_dir: PathBuf,

@@ -22,6 +22,14 @@ pub trait Evaluator {
     /// The run is over: let anything serving it know.
     fn finish(&mut self) {}
 
+    /// Workers serving the run, where that is a meaningful number.
+    fn workers(&self) -> Option<usize> {
+        None
+    }
+
+    /// Makes the run's progress visible to others (the bus publishes it on the run's status key).
+    fn publish_status(&self, _status: &serde_json::Value) {}
+
     /// What the evaluator counted during the run (for `front.json`), if anything.
     fn report(&self) -> Option<serde_json::Value> {
         None

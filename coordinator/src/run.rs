@@ -54,6 +54,26 @@ impl HvNormalisation {
     }
 }
 
+/// The state of a run between generations: everything needed to continue it exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    pub optimizer: Nsga2,
+    pub history: Vec<HistoryRow>,
+    pub normalisation: Option<HvNormalisation>,
+    /// Wall time spent before a resume, s.
+    pub elapsed_before_s: f64,
+}
+
+impl RunState {
+    pub fn new(problem: &dyn Problem, params: Nsga2Params) -> Result<Self> {
+        let optimizer =
+            Nsga2::new(params, problem.bounds(), problem.objective_names().len(), problem.constraint_names().len())
+                .map_err(anyhow::Error::msg)?;
+        let normalisation = problem.normalisation().map(|(ideal, nadir)| HvNormalisation { ideal, nadir });
+        Ok(Self { optimizer, history: Vec::new(), normalisation, elapsed_before_s: 0.0 })
+    }
+}
+
 /// What a finished (or stopped) run leaves behind.
 pub struct RunOutcome {
     pub optimizer: Nsga2,
@@ -61,6 +81,8 @@ pub struct RunOutcome {
     pub normalisation: Option<HvNormalisation>,
     /// What the evaluator counted (the bus's leases, late and duplicate results, refusals).
     pub transport: Option<serde_json::Value>,
+    /// True when the run was stopped before its last generation.
+    pub stopped: bool,
 }
 
 impl RunOutcome {
@@ -77,13 +99,26 @@ pub fn optimise(
     evaluator: &mut dyn Evaluator,
     progress: &mut dyn FnMut(&HistoryRow),
 ) -> Result<RunOutcome> {
-    let mut optimizer =
-        Nsga2::new(params, problem.bounds(), problem.objective_names().len(), problem.constraint_names().len())
-            .map_err(anyhow::Error::msg)?;
-    let mut normalisation = problem.normalisation().map(|(ideal, nadir)| HvNormalisation { ideal, nadir });
-    let mut history = Vec::new();
+    let state = RunState::new(problem, params)?;
+    optimise_from(problem, state, evaluator, &mut |s, _| {
+        progress(s.history.last().expect("a generation was recorded"));
+        Ok(true)
+    })
+}
+
+/// Runs from `state` until the last generation, or until `after_generation` returns false
+/// (it sees the state and the evaluator after every generation: for progress, status,
+/// checkpoints and stopping).
+pub fn optimise_from(
+    problem: &dyn Problem,
+    mut state: RunState,
+    evaluator: &mut dyn Evaluator,
+    after_generation: &mut dyn FnMut(&RunState, &dyn Evaluator) -> Result<bool>,
+) -> Result<RunOutcome> {
     let start = Instant::now();
-    while !optimizer.is_finished() {
+    let mut stopped = false;
+    while !state.optimizer.is_finished() {
+        let optimizer = &mut state.optimizer;
         let generation = optimizer.generation();
         let candidates = optimizer.ask();
         let mut rejected = Vec::new();
@@ -99,23 +134,27 @@ pub fn optimise(
             optimizer.generation() != generation || optimizer.is_finished(),
             "the evaluator did not return every candidate of generation {generation}"
         );
-        if normalisation.is_none() {
-            normalisation = HvNormalisation::from_population(optimizer.population());
+        if state.normalisation.is_none() {
+            state.normalisation = HvNormalisation::from_population(state.optimizer.population());
         }
-        let front: Vec<Vec<f64>> = optimizer.front().iter().map(|p| p.objectives.clone()).collect();
+        let front: Vec<Vec<f64>> = state.optimizer.front().iter().map(|p| p.objectives.clone()).collect();
         let row = HistoryRow {
             generation,
-            evaluations: optimizer.evaluations(),
-            hypervolume: normalisation.as_ref().map_or(0.0, |n| n.hypervolume(&front)),
-            n_feasible: optimizer.population().iter().filter(|p| p.is_feasible()).count(),
-            elapsed_s: start.elapsed().as_secs_f64(),
+            evaluations: state.optimizer.evaluations(),
+            hypervolume: state.normalisation.as_ref().map_or(0.0, |n| n.hypervolume(&front)),
+            n_feasible: state.optimizer.population().iter().filter(|p| p.is_feasible()).count(),
+            elapsed_s: state.elapsed_before_s + start.elapsed().as_secs_f64(),
         };
-        progress(&row);
-        history.push(row);
+        state.history.push(row);
+        if !after_generation(&state, &*evaluator)? && !state.optimizer.is_finished() {
+            stopped = true;
+            break;
+        }
     }
     evaluator.finish();
     let transport = evaluator.report();
-    Ok(RunOutcome { optimizer, history, normalisation, transport })
+    let RunState { optimizer, history, normalisation, .. } = state;
+    Ok(RunOutcome { optimizer, history, normalisation, transport, stopped })
 }
 
 /// The final front, sorted by the first objective (then the rest), for stable files.
@@ -169,6 +208,7 @@ pub fn write_results(dir: &Path, problem: &dyn Problem, outcome: &RunOutcome) ->
         "seed": params.seed,
         "pop_size": params.pop_size,
         "generations": outcome.optimizer.generation(),
+        "stopped_early": outcome.stopped,
         "evaluations": outcome.optimizer.evaluations(),
         "failed_evaluations": outcome.optimizer.failures(),
         "hypervolume_normalisation": outcome.normalisation,
@@ -197,4 +237,22 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     file.write_all(bytes)?;
     file.sync_all()?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Writes time histories as CSV: `t_s` and one column per output channel, with units.
+pub fn write_trace(path: &Path, trace: &common::simulate::Trace) -> std::io::Result<()> {
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    write!(out, "t_s")?;
+    for name in common::simulate::channel::NAMES {
+        write!(out, ",{name}")?;
+    }
+    writeln!(out)?;
+    for (t, row) in trace.t_s.iter().zip(&trace.channels) {
+        write!(out, "{t}")?;
+        for v in row {
+            write!(out, ",{v}")?;
+        }
+        writeln!(out)?;
+    }
+    out.flush()
 }

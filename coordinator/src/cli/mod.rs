@@ -3,7 +3,7 @@
 mod bench;
 mod router;
 pub mod run;
-mod simulate;
+pub mod simulate;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -21,6 +21,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Optimise a problem with NSGA-II and write the front and history into --out.
     Run(Box<run::RunArgs>),
+    /// Continue a run from its checkpoint directory.
+    Resume(run::ResumeArgs),
     /// Run a Zenoh router (what zenohd is, without plugins), e.g. for tests and small setups.
     Router(router::RouterArgs),
     /// Measure the simulator's and the optimizer's speed and print a table.
@@ -33,5 +35,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Run(args) => run::run(*args),
         Command::Router(args) => router::run(args),
+        Command::Resume(args) => run::resume(args),
     }
 }

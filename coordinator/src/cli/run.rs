@@ -1,29 +1,24 @@
-//! `coordinator run`: one optimisation, results into `--out DIR`.
+//! `coordinator run` and `coordinator resume`: flags over a config file make the effective
+//! configuration, which the study then follows.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::Args;
 
-use common::design::SuspensionKind;
-use common::metrics::{ConstraintSpec, Metric};
-use common::problems::{Benchmark, Diagnostic, ProblemSpec, SuspensionSpec};
 use worker::bus::BusArgs;
 
-use crate::bus::{BusSettings, ZenohEvaluator, new_run_id};
-use crate::config::{RunConfig, ScenarioFlags, load_config};
-use crate::evaluator::{Evaluator, InProcessEvaluator};
-use crate::optimizer::Nsga2Params;
-use crate::run::{optimise, write_results};
+use crate::config::{Pick, ScenarioFlags, load_config};
+use crate::study::run_study;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension, or diagnostic (a cheap test problem).
-    #[arg(long, default_value = "suspension")]
-    problem: String,
-    /// Suspension law for `--problem suspension`: passive, active or semi-active.
-    #[arg(long, default_value = "passive")]
-    suspension: String,
+    #[arg(long)]
+    problem: Option<String>,
+    /// Suspension law for `--problem suspension`: passive, active, semi-active, or all (default).
+    #[arg(long)]
+    suspension: Option<String>,
     /// Population size.
     #[arg(long)]
     pop: Option<usize>,
@@ -49,17 +44,30 @@ pub struct RunArgs {
     #[arg(long, allow_hyphen_values = true)]
     eta_m: Option<f64>,
     /// Evaluation threads in this process (0 = one per core).
-    #[arg(long, default_value_t = 0)]
-    threads: usize,
-    /// Run configuration file (vehicle, road, simulation, design space).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run configuration file (TOML): problem, optimizer, vehicle, road, simulation, design space,
+    /// objectives, transport, output. Flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
     #[command(flatten)]
     scenario: ScenarioFlags,
     /// Output directory.
-    #[arg(long, default_value = "out")]
-    out: PathBuf,
-    /// No progress lines.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Which design of each front to simulate and report: knee, min-seat or min-roll.
+    #[arg(long, value_enum)]
+    pick: Option<Pick>,
+    /// Write no plots.
+    #[arg(long)]
+    no_plots: bool,
+    /// Write the complete state into this directory after every generation (`coordinator resume`).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Print the effective configuration as TOML and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// No progress output.
     #[arg(long)]
     quiet: bool,
     #[command(flatten)]
@@ -68,136 +76,123 @@ pub struct RunArgs {
     #[arg(long, conflicts_with_all = ["connect", "listen"])]
     direct: bool,
     /// Shortest lease deadline, ms: a worker that has not answered by then loses its lease.
-    #[arg(long, default_value_t = 2000)]
-    lease_floor_ms: u64,
+    #[arg(long)]
+    lease_floor_ms: Option<u64>,
     /// Diagnostic problem: variables.
-    #[arg(long, default_value_t = 2, hide = true)]
-    diagnostic_vars: usize,
+    #[arg(long, hide = true)]
+    diagnostic_vars: Option<usize>,
     /// Diagnostic problem: CPU time per evaluation, microseconds.
-    #[arg(long, default_value_t = 0.0, hide = true)]
-    diagnostic_busy_us: f64,
+    #[arg(long, hide = true)]
+    diagnostic_busy_us: Option<f64>,
     /// Diagnostic problem: the evaluating process aborts on designs with x1 below this.
     #[arg(long, hide = true)]
     diagnostic_abort_below: Option<f64>,
 }
 
-/// The optimizer settings: defaults, overridden by the flags given.
-fn params(args: &RunArgs) -> Nsga2Params {
-    let mut p = Nsga2Params::default();
-    if let Some(v) = args.pop {
-        p.pop_size = v;
+fn set<T>(target: &mut T, value: Option<T>) {
+    if let Some(v) = value {
+        *target = v;
     }
-    if let Some(v) = args.generations {
-        p.generations = v;
+}
+
+/// The effective configuration: defaults, then the config file, then the flags.
+pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
+    let mut c = load_config(args.config.as_deref(), &args.scenario)?;
+    set(&mut c.problem.name, args.problem.clone());
+    set(&mut c.problem.suspension, args.suspension.clone());
+    let o = &mut c.optimizer;
+    set(&mut o.pop_size, args.pop);
+    set(&mut o.generations, args.generations);
+    if args.max_evaluations.is_some() {
+        o.max_evaluations = args.max_evaluations;
     }
-    p.max_evaluations = args.max_evaluations.or(p.max_evaluations);
-    if let Some(v) = args.seed {
-        p.seed = v;
-    }
-    if let Some(v) = args.p_c {
-        p.crossover.probability = v;
-    }
-    if let Some(v) = args.eta_c {
-        p.crossover.eta = v;
-    }
+    set(&mut o.seed, args.seed);
+    set(&mut o.crossover.probability, args.p_c);
+    set(&mut o.crossover.eta, args.eta_c);
     if args.p_m.is_some() {
-        p.mutation.variable_probability = args.p_m;
+        o.mutation.variable_probability = args.p_m;
     }
-    if let Some(v) = args.eta_m {
-        p.mutation.eta = v;
+    set(&mut o.mutation.eta, args.eta_m);
+    let t = &mut c.transport;
+    if !args.bus.connect.is_empty() || !args.bus.listen.is_empty() {
+        t.connect = args.bus.connect.clone();
+        t.listen = args.bus.listen.clone();
     }
-    p
-}
-
-/// The problem named on the command line, as data a worker can rebuild.
-pub fn problem_spec(args: &RunArgs, config: &RunConfig) -> Result<ProblemSpec> {
-    let name = args.problem.as_str();
-    if Benchmark::from_name(name).is_some() {
-        return Ok(ProblemSpec::Benchmark(name.to_string()));
+    if args.bus.zenoh_config.is_some() {
+        t.zenoh_config = args.bus.zenoh_config.clone();
     }
-    match name {
-        "suspension" => Ok(ProblemSpec::Suspension(Box::new(SuspensionSpec {
-            kind: args.suspension.parse::<SuspensionKind>().map_err(anyhow::Error::msg)?,
-            scenario: config.scenario()?,
-            design_space: config.design_space.clone(),
-            objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
-            constraints: ConstraintSpec::paper(),
-        }))),
-        "diagnostic" => Ok(ProblemSpec::Diagnostic(Diagnostic {
-            n_vars: args.diagnostic_vars,
-            busy_us: args.diagnostic_busy_us,
-            abort_below: args.diagnostic_abort_below,
-        })),
-        _ => bail!(
-            "unknown problem `{name}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic)"
-        ),
+    t.scout |= args.bus.scout;
+    t.direct |= args.direct;
+    set(&mut t.threads, args.threads);
+    set(&mut t.lease_floor_ms, args.lease_floor_ms);
+    set(&mut c.diagnostic.n_vars, args.diagnostic_vars);
+    set(&mut c.diagnostic.busy_us, args.diagnostic_busy_us);
+    if args.diagnostic_abort_below.is_some() {
+        c.diagnostic.abort_below = args.diagnostic_abort_below;
     }
-}
-
-/// The evaluator the flags ask for: direct threads, or the bus (in-process worker when local).
-fn evaluator(args: &RunArgs, spec: &ProblemSpec, n_vars: usize) -> Result<Box<dyn Evaluator>> {
-    if args.direct {
-        return Ok(Box::new(InProcessEvaluator::new(args.threads)));
+    set(&mut c.output.dir, args.out.clone());
+    set(&mut c.output.pick, args.pick);
+    c.output.plots &= !args.no_plots;
+    if args.checkpoint.is_some() {
+        c.output.checkpoint = args.checkpoint.clone();
     }
-    let runtime = std::sync::Arc::new(
-        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("tokio runtime")?,
-    );
-    let session = runtime.block_on(args.bus.open())?;
-    let run = new_run_id();
-    let settings =
-        BusSettings { lease_floor: std::time::Duration::from_millis(args.lease_floor_ms), ..BusSettings::default() };
-    let evaluator =
-        ZenohEvaluator::start(runtime.clone(), session.clone(), run.clone(), spec.clone(), n_vars, settings)?;
-    if args.bus.is_local() {
-        // The in-process mode: a worker loop on the same session, the same code path as a remote one.
-        let options = worker::WorkerOptions { threads: args.threads, once: true, run: Some(run), ..Default::default() };
-        runtime.spawn(async move {
-            if let Err(e) = worker::serve(session, options, std::future::pending::<()>()).await {
-                tracing::error!("in-process worker: {e:#}");
-            }
-        });
-    }
-    Ok(Box::new(evaluator))
+    Ok(c)
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    let config = load_config(args.config.as_deref(), &args.scenario)?;
-    let params = params(&args);
-    params.validate().map_err(anyhow::Error::msg)?;
-    let spec = problem_spec(&args, &config)?;
-    let problem = spec.build().map_err(anyhow::Error::msg)?;
-    let mut evaluator = evaluator(&args, &spec, problem.variable_names().len())?;
-    let quiet = args.quiet;
-    if !quiet {
-        eprintln!(
-            "run: {} | pop {} | {} generations | seed {} | {}",
-            problem.id(),
-            params.pop_size,
-            params.generations,
-            params.seed,
-            evaluator.describe()
+    let config = effective_config(&args)?;
+    if args.print_config {
+        print!("{}", toml::to_string(&config)?);
+        return Ok(());
+    }
+    // Refuse bad settings before anything is created or written.
+    config.optimizer.validate().map_err(anyhow::Error::msg)?;
+    crate::study::jobs(&config)?;
+    if run_study(&config, None, args.quiet)? {
+        std::process::exit(130);
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct ResumeArgs {
+    /// The checkpoint directory given to `run --checkpoint`.
+    dir: PathBuf,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn resume(args: ResumeArgs) -> Result<()> {
+    let checkpoint = crate::checkpoint::load(&args.dir)?;
+    let config = checkpoint.config.clone();
+    let jobs = crate::study::jobs(&config)?;
+    anyhow::ensure!(
+        checkpoint.job <= jobs.len(),
+        "checkpoint {} names job {} of a study with {} jobs",
+        args.dir.display(),
+        checkpoint.job,
+        jobs.len()
+    );
+    if let Some(job) = jobs.get(checkpoint.job) {
+        let problem = job.spec.build().map_err(anyhow::Error::msg)?;
+        let bounds = problem.bounds();
+        anyhow::ensure!(
+            checkpoint.state.optimizer.bounds() == bounds.as_slice(),
+            "checkpoint {} does not match its configuration's problem (different design space)",
+            args.dir.display()
         );
     }
-    let every = (params.generations / 10).max(1) as u32;
-    let last = params.generations as u32;
-    let outcome = optimise(problem.as_ref(), params, evaluator.as_mut(), &mut |row| {
-        if !quiet && (row.generation % every == 0 || row.generation == last || row.generation == 1) {
-            eprintln!(
-                "gen {:>5} | evals {:>8} | hv {:.6} | feasible {:>5} | {:.2} s",
-                row.generation, row.evaluations, row.hypervolume, row.n_feasible, row.elapsed_s
-            );
-        }
-    })?;
-    write_results(&args.out, problem.as_ref(), &outcome)?;
-    if !quiet {
-        let failed: u64 = outcome.optimizer.failures().values().sum();
+    if !args.quiet {
         eprintln!(
-            "done: {} designs on the front, {} evaluations ({} failed); results in {}",
-            outcome.optimizer.front().len(),
-            outcome.optimizer.evaluations(),
-            failed,
-            args.out.display()
+            "resuming from {} (job {}, generation {})",
+            args.dir.display(),
+            checkpoint.job,
+            checkpoint.state.optimizer.generation()
         );
+    }
+    if run_study(&config, Some(checkpoint), args.quiet)? {
+        std::process::exit(130);
     }
     Ok(())
 }

@@ -1,6 +1,5 @@
 //! `coordinator simulate`: one design, one road, JSON on stdout, optional CSV trace.
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -10,7 +9,7 @@ use serde_json::{Map, Value, json};
 use common::design::{DesignSpace, SuspensionKind};
 use common::metrics::{ConstraintSpec, Metric};
 use common::model::N_STATE;
-use common::simulate::{Response, Trace, channel, check_integrator, simulate_traced};
+use common::simulate::{Response, check_integrator, simulate_traced};
 
 use crate::config::{ScenarioFlags, load_config};
 
@@ -43,7 +42,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     let prepared = scenario.prepare().map_err(anyhow::Error::msg)?;
     let (response, trace) = simulate_traced(&prepared, kind, &design, &[0.0; N_STATE]);
     if let Some(path) = &args.trace {
-        write_trace(path, &trace).with_context(|| format!("cannot write trace {}", path.display()))?;
+        crate::run::write_trace(path, &trace).with_context(|| format!("cannot write trace {}", path.display()))?;
     }
     let report = report_json(&response, &[Metric::MAX_SEAT_ACC, Metric::MAX_ROLL], &ConstraintSpec::paper());
     println!("{}", serde_json::to_string_pretty(&report)?);
@@ -58,21 +57,4 @@ pub fn report_json(response: &Response, objectives: &[Metric], constraints: &[Co
         constraints.iter().map(|c| (c.name.clone(), json!(c.value(response)))).collect();
     let metrics: Map<String, Value> = Metric::all().map(|m| (m.name().to_string(), json!(m.value(response)))).collect();
     json!({ "objectives": objectives, "constraints": constraints, "metrics": metrics })
-}
-
-fn write_trace(path: &std::path::Path, trace: &Trace) -> std::io::Result<()> {
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-    write!(out, "t_s")?;
-    for name in channel::NAMES {
-        write!(out, ",{name}")?;
-    }
-    writeln!(out)?;
-    for (t, row) in trace.t_s.iter().zip(&trace.channels) {
-        write!(out, "{t}")?;
-        for v in row {
-            write!(out, ",{v}")?;
-        }
-        writeln!(out)?;
-    }
-    out.flush()
 }

@@ -227,6 +227,10 @@ impl Nsga2 {
         })
     }
 
+    pub fn bounds(&self) -> &[(f64, f64)] {
+        &self.bounds
+    }
+
     pub fn params(&self) -> &Nsga2Params {
         &self.params
     }

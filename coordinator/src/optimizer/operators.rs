@@ -29,6 +29,7 @@ fn portable_pow(x: f64, y: f64) -> f64 {
 
 /// Simulated binary crossover.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SimulatedBinaryCrossover {
     /// Distribution index eta_c: larger keeps children closer to their parents. Default 15.
     pub eta: f64,
@@ -103,6 +104,7 @@ impl SimulatedBinaryCrossover {
 
 /// Polynomial mutation.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct PolynomialMutation {
     /// Distribution index eta_m: larger makes smaller steps. Default 20.
     pub eta: f64,
