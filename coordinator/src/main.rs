@@ -6,7 +6,8 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let args = coordinator::cli::Cli::parse();
-    worker::bus::init_logging();
+    // In the in-process mode the bus's comings and goings are noise next to the progress bar.
+    worker::bus::init_logging_at(if args.is_local_run() { "warn" } else { "info" });
     match coordinator::cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

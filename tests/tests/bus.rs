@@ -330,3 +330,48 @@ fn a_candidate_that_kills_its_workers_is_marked_failed_and_the_run_goes_on() {
         assert!(design["variables"]["x1"].as_f64().unwrap() >= 0.06);
     }
 }
+
+#[test]
+fn any_zenoh_client_can_watch_a_run_on_its_status_key() {
+    let dir = scratch("status");
+    let port = free_port();
+    let _router = router(port, &dir, "router");
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let (session, subscriber) = runtime.block_on(async {
+        let mut config = zenoh::Config::default();
+        config.insert_json5("mode", "\"client\"").unwrap();
+        config.insert_json5("connect/endpoints", &format!("[\"{}\"]", endpoint(port))).unwrap();
+        config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+        let session = zenoh::open(config).await.unwrap();
+        let subscriber = session.declare_subscriber("suspension-opt/*/status").await.unwrap();
+        (session, subscriber)
+    });
+    let _w = worker(port, &dir, "w", &["--once"]);
+    let args: Vec<String> = ["--problem", "zdt1", "--pop", "20", "--generations", "15", "--seed", "5"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let mut coord = coordinator(port, &args, &dir.join("bus"), &dir, "coordinator", &[]);
+    let statuses: Vec<serde_json::Value> = runtime.block_on(async {
+        let mut seen = Vec::new();
+        while let Ok(Ok(sample)) = tokio::time::timeout(Duration::from_secs(60), subscriber.recv_async()).await {
+            let status: serde_json::Value =
+                serde_json::from_slice(&sample.payload().to_bytes()).expect("status is JSON");
+            let finished = status["finished"] == true;
+            seen.push(status);
+            if finished {
+                break;
+            }
+        }
+        seen
+    });
+    assert_eq!(coord.wait(LONG), Some(0));
+    let last = statuses.last().expect("statuses arrived");
+    assert_eq!(last["finished"], true, "{last}");
+    assert_eq!(last["generation"], 15);
+    assert_eq!(last["evaluations"], 300);
+    for field in ["problem", "generations", "evaluations_per_s", "hypervolume", "n_feasible", "workers", "elapsed_s"] {
+        assert!(!last[field].is_null(), "{field} missing: {last}");
+    }
+    runtime.block_on(async { session.close().await }).unwrap();
+}

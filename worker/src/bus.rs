@@ -80,10 +80,15 @@ pub fn payload_bytes(bytes: &zenoh::bytes::ZBytes) -> std::borrow::Cow<'_, [u8]>
 
 /// Installs the log output: plain lines on stderr, `RUST_LOG` to change what is shown.
 pub fn init_logging() {
+    init_logging_at("info");
+}
+
+/// As [`init_logging`], with this project's default level (`RUST_LOG` still wins).
+pub fn init_logging_at(level: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-        tracing_subscriber::EnvFilter::new(
-            "info,zenoh=error,zenoh_transport=error,zenoh_link_tcp=error,zenoh_link_commons=error",
-        )
+        tracing_subscriber::EnvFilter::new(format!(
+            "{level},zenoh=error,zenoh_transport=error,zenoh_link_tcp=error,zenoh_link_commons=error"
+        ))
     });
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let _ = tracing_subscriber::fmt()

@@ -29,6 +29,17 @@ enum Command {
     Bench(bench::BenchArgs),
 }
 
+impl Cli {
+    /// A `run` (or `resume`) without --connect or --listen: the in-process mode, most likely.
+    pub fn is_local_run(&self) -> bool {
+        match &self.command {
+            Command::Run(args) => args.is_local(),
+            Command::Resume(_) => true,
+            _ => false,
+        }
+    }
+}
+
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(args) => simulate::run(args),

@@ -89,6 +89,13 @@ pub struct RunArgs {
     diagnostic_abort_below: Option<f64>,
 }
 
+impl RunArgs {
+    /// Neither --connect nor --listen on the command line.
+    pub fn is_local(&self) -> bool {
+        self.bus.is_local()
+    }
+}
+
 fn set<T>(target: &mut T, value: Option<T>) {
     if let Some(v) = value {
         *target = v;
