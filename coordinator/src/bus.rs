@@ -329,7 +329,7 @@ struct Dispatcher {
     logged_refusals: HashSet<String>,
     last_idle_log: Option<Instant>,
     /// The coordinator's session, to tell a worker's death from our own loss of the router.
-    session: Option<zenoh::Session>,
+    session: zenoh::Session,
 }
 
 impl Dispatcher {
@@ -340,6 +340,7 @@ impl Dispatcher {
         settings: BusSettings,
         counters: Arc<Mutex<BusCounters>>,
         alive_count: Arc<Mutex<usize>>,
+        session: zenoh::Session,
     ) -> Self {
         Self {
             run,
@@ -360,7 +361,7 @@ impl Dispatcher {
             seconds_per_candidate: None,
             logged_refusals: HashSet::new(),
             last_idle_log: None,
-            session: None,
+            session,
         }
     }
 
@@ -632,8 +633,7 @@ impl Dispatcher {
     /// True when this coordinator is a client that has lost its router: then workers vanish from
     /// its view without having died.
     async fn router_lost(&self) -> bool {
-        let Some(session) = &self.session else { return false };
-        self.settings.client_of_router && session.info().routers_zid().await.next().is_none()
+        self.settings.client_of_router && self.session.info().routers_zid().await.next().is_none()
     }
 
     fn on_liveliness(&mut self, key: &str, kind: SampleKind, router_lost: bool) {

@@ -61,6 +61,15 @@ pub struct Refused {
     pub reason: String,
 }
 
+/// A coordinator that speaks another protocol version: this worker cannot serve it.
+fn version_refusal(run: &str, got: u32) -> anyhow::Error {
+    Refused {
+        run: run.into(),
+        reason: format!("the coordinator speaks protocol version {got}, this worker {}", protocol::PROTOCOL_VERSION),
+    }
+    .into()
+}
+
 type Shutdown<'a> = Pin<&'a mut (dyn Future<Output = ()> + Send)>;
 
 /// A unique id for this worker incarnation: host, process, and random bits.
@@ -188,16 +197,7 @@ async fn fetch_meta(session: &zenoh::Session, run: &str) -> Result<Option<(Arc<d
                     return Ok(Some((Arc::from(problem), meta.problem_digest)));
                 }
                 Ok(other) => warn!(run = %run, kind = other.kind(), "unexpected reply to a meta request"),
-                Err(protocol::DecodeError::Version { got }) => {
-                    return Err(Refused {
-                        run: run.into(),
-                        reason: format!(
-                            "the coordinator speaks protocol version {got}, this worker {}",
-                            protocol::PROTOCOL_VERSION
-                        ),
-                    }
-                    .into());
-                }
+                Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(run, got)),
                 Err(e) => warn!(run = %run, "bad meta reply: {e}"),
             },
             Err(e) => {
@@ -321,16 +321,7 @@ async fn serve_run(
                 backoff = Duration::from_millis(50);
                 m
             }
-            Err(protocol::DecodeError::Version { got }) => {
-                return Err(Refused {
-                    run: run.into(),
-                    reason: format!(
-                        "the coordinator speaks protocol version {got}, this worker {}",
-                        protocol::PROTOCOL_VERSION
-                    ),
-                }
-                .into());
-            }
+            Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(run, got)),
             Err(_) => {
                 // No answer: the coordinator is gone, restarting, or the router is. Keep the results
                 // and ask again, unless the coordinator's token stays gone.
