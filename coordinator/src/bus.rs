@@ -159,9 +159,15 @@ impl ZenohEvaluator {
                     let _ = query.reply(query.key_expr().clone(), meta_bytes.clone()).await;
                 }
             });
-            let mut state =
-                Dispatcher::new(run.clone(), digest, n_vars, settings, counters.clone(), alive_workers.clone());
-            state.session = Some(session.clone());
+            let state = Dispatcher::new(
+                run.clone(),
+                digest,
+                n_vars,
+                settings,
+                counters.clone(),
+                alive_workers.clone(),
+                session.clone(),
+            );
             let dispatcher = tokio::spawn(state.run(pulls, workers, command_rx));
             // Announce the run last, once every queryable is in place.
             let token = session.liveliness().declare_token(keys::coordinator(&run)).await.map_err(zerr)?;
