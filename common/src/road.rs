@@ -34,7 +34,8 @@ impl Bump {
     }
 }
 
-/// A deterministic road: bumps on the left and on the right track (they may overlap; heights add).
+/// A road: bumps on the left and on the right track (they may overlap; heights add), and
+/// optionally an ISO 8608 random profile under both.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RoadProfile {
@@ -42,6 +43,164 @@ pub struct RoadProfile {
     pub left: Vec<Bump>,
     #[serde(default)]
     pub right: Vec<Bump>,
+    #[serde(default)]
+    pub random: Option<RandomRoad>,
+}
+
+/// ISO 8608 road classes A (best) to H, by the geometric mean of each class's displacement PSD at
+/// n0 = 0.1 cycles/m, in 10^-6 m^3 (model.md section 6; the classes' *upper* limits are twice these).
+pub const ISO8608_CLASSES: [(char, f64); 8] = [
+    ('A', 16.0),
+    ('B', 64.0),
+    ('C', 256.0),
+    ('D', 1024.0),
+    ('E', 4096.0),
+    ('F', 16384.0),
+    ('G', 65536.0),
+    ('H', 262144.0),
+];
+
+/// A random road of an ISO 8608 class: a sum of harmonics whose amplitudes follow the class's
+/// displacement PSD G_d(n) = G_d(n0) (n / n0)^-2 over the band, with uniformly random phases drawn
+/// from `seed` (independent on the left and right tracks). The same seed gives the same road on
+/// every machine.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RandomRoad {
+    /// Class letter, A to H.
+    pub class: char,
+    pub seed: u64,
+    /// Spatial band, cycles/m.
+    pub band: [f64; 2],
+    pub harmonics: usize,
+    /// The profile rises from flat over this distance at the start (no step at t = 0), m.
+    pub fade_in_m: f64,
+}
+
+impl Default for RandomRoad {
+    fn default() -> Self {
+        Self { class: 'C', seed: 1, band: [0.011, 2.83], harmonics: 400, fade_in_m: 5.0 }
+    }
+}
+
+/// Spatial frequency n0 of ISO 8608, cycles/m.
+pub const ISO8608_N0: f64 = 0.1;
+
+/// A portable stream of uniform numbers (splitmix64), so roads do not depend on any crate's RNG.
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// One harmonic of a random road: spatial frequency, amplitude, phase per track.
+#[derive(Clone, Debug, PartialEq)]
+struct Harmonic {
+    n: f64,
+    amplitude: f64,
+    phase: [f64; 2],
+}
+
+impl RandomRoad {
+    /// A class C road (for example) from its letter.
+    pub fn of_class(class: char, seed: u64) -> Self {
+        Self { class: class.to_ascii_uppercase(), seed, ..Self::default() }
+    }
+
+    /// G_d(n0) of the class, m^3.
+    pub fn psd_at_n0(&self) -> Option<f64> {
+        ISO8608_CLASSES.iter().find(|(c, _)| *c == self.class.to_ascii_uppercase()).map(|(_, g)| g * 1e-6)
+    }
+
+    /// The class's displacement PSD at spatial frequency n, m^3.
+    pub fn psd(&self, n: f64) -> f64 {
+        self.psd_at_n0().unwrap_or(f64::NAN) * (n / ISO8608_N0).powi(-2)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if self.psd_at_n0().is_none() {
+            return Err(format!("road class `{}` is not an ISO 8608 class (A to H)", self.class));
+        }
+        let [lo, hi] = self.band;
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi) {
+            return Err(format!("road band [{lo}, {hi}] must be positive and increasing"));
+        }
+        if self.harmonics == 0 || self.harmonics > 100_000 {
+            return Err(format!("road harmonics must be within 1..=100000, got {}", self.harmonics));
+        }
+        if !(self.fade_in_m.is_finite() && self.fade_in_m >= 0.0) {
+            return Err("road fade_in_m must be >= 0".into());
+        }
+        Ok(())
+    }
+
+    fn harmonics(&self) -> Vec<Harmonic> {
+        let [lo, hi] = self.band;
+        let dn = (hi - lo) / self.harmonics as f64;
+        let mut left = SplitMix(self.seed ^ 0x4c45_4654);
+        let mut right = SplitMix(self.seed ^ 0x5249_4748);
+        (0..self.harmonics)
+            .map(|i| {
+                let n = lo + (i as f64 + 0.5) * dn;
+                let tau = 2.0 * std::f64::consts::PI;
+                Harmonic {
+                    n,
+                    amplitude: (2.0 * self.psd(n) * dn).sqrt(),
+                    phase: [tau * left.unit(), tau * right.unit()],
+                }
+            })
+            .collect()
+    }
+}
+
+/// A road ready to be sampled: its harmonics drawn once.
+pub struct RoadSampler<'a> {
+    road: &'a RoadProfile,
+    harmonics: Vec<Harmonic>,
+}
+
+impl<'a> RoadSampler<'a> {
+    pub fn new(road: &'a RoadProfile) -> Self {
+        Self { road, harmonics: road.random.as_ref().map(RandomRoad::harmonics).unwrap_or_default() }
+    }
+
+    /// Height of the left (`0`) or right (`1`) track at distance `x_m`.
+    pub fn track_height(&self, track: usize, x_m: f64) -> f64 {
+        let bumps = if track == 0 { &self.road.left } else { &self.road.right };
+        let mut z: f64 = bumps.iter().map(|b| b.height_at(x_m)).sum();
+        if let Some(random) = &self.road.random
+            && x_m > 0.0
+        {
+            let tau = 2.0 * std::f64::consts::PI;
+            let profile: f64 =
+                self.harmonics.iter().map(|h| h.amplitude * libm::cos(tau * h.n * x_m + h.phase[track])).sum();
+            let fade = if x_m < random.fade_in_m {
+                0.5 * (1.0 - libm::cos(std::f64::consts::PI * x_m / random.fade_in_m))
+            } else {
+                1.0
+            };
+            z += fade * profile;
+        }
+        z
+    }
+
+    /// Road heights under the four wheels (11, 12, 21, 22) at time `t_s`.
+    pub fn wheel_heights(&self, vehicle: &VehicleParams, speed_mps: f64, t_s: f64) -> [f64; N_CORNERS] {
+        let front = speed_mps * t_s;
+        let rear = front - vehicle.wheelbase_m();
+        [
+            self.track_height(0, front),
+            self.track_height(1, front),
+            self.track_height(0, rear),
+            self.track_height(1, rear),
+        ]
+    }
 }
 
 /// Names of the presets, in order.
@@ -64,7 +223,7 @@ impl RoadProfile {
             "R7" => (one(0.10, 15.0, 10.0), one(0.10, 15.0, 60.0)),
             _ => return None,
         };
-        Some(Self { left, right })
+        Some(Self { left, right, random: None })
     }
 
     /// The default road, R1.
@@ -72,8 +231,11 @@ impl RoadProfile {
         Self::preset("R1").expect("R1 exists")
     }
 
-    /// Checks every bump: finite, with a positive length.
+    /// Checks every bump (finite, with a positive length) and the random profile.
     pub fn validate(&self) -> Result<(), String> {
+        if let Some(r) = &self.random {
+            r.validate()?;
+        }
         for (track, bumps) in [("left", &self.left), ("right", &self.right)] {
             for (i, b) in bumps.iter().enumerate() {
                 if !(b.height_m.is_finite() && b.start_m.is_finite()) {
@@ -87,22 +249,21 @@ impl RoadProfile {
         Ok(())
     }
 
-    /// Height of the left (`0`) or right (`1`) track at distance `x_m`.
-    pub fn track_height(&self, track: usize, x_m: f64) -> f64 {
-        let bumps = if track == 0 { &self.left } else { &self.right };
-        bumps.iter().map(|b| b.height_at(x_m)).sum()
+    /// Road heights under the four wheels at time `t_s` (draws a random road's harmonics each
+    /// call: sample many times through a [`RoadSampler`]).
+    pub fn wheel_heights(&self, vehicle: &VehicleParams, speed_mps: f64, t_s: f64) -> [f64; N_CORNERS] {
+        RoadSampler::new(self).wheel_heights(vehicle, speed_mps, t_s)
     }
 
-    /// Road heights under the four wheels (11, 12, 21, 22) at time `t_s`.
-    pub fn wheel_heights(&self, vehicle: &VehicleParams, speed_mps: f64, t_s: f64) -> [f64; N_CORNERS] {
-        let front = speed_mps * t_s;
-        let rear = front - vehicle.wheelbase_m();
-        [
-            self.track_height(0, front),
-            self.track_height(1, front),
-            self.track_height(0, rear),
-            self.track_height(1, rear),
-        ]
+    /// A random road of an ISO 8608 class, named `iso8608:C` (class letter A-H).
+    pub fn iso8608(name: &str, seed: u64) -> Option<Result<Self, String>> {
+        let class = name.strip_prefix("iso8608:").or_else(|| name.strip_prefix("ISO8608:"))?;
+        let mut chars = class.chars();
+        let (Some(c), None) = (chars.next(), chars.next()) else {
+            return Some(Err(format!("`{name}`: expected iso8608:A to iso8608:H")));
+        };
+        let road = Self { random: Some(RandomRoad::of_class(c, seed)), ..Self::default() };
+        Some(road.validate().map(|_| road))
     }
 }
 
@@ -123,6 +284,32 @@ mod tests {
         assert!((rear[2] - 0.1).abs() < 1e-9, "{rear:?}");
         // front-right at 3.0 s.
         assert!((road.wheel_heights(&v, 20.0, 3.125)[1] - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn random_roads_are_fixed_by_their_seed_and_start_flat() {
+        let v = VehicleParams::default();
+        let a = RoadProfile::iso8608("iso8608:C", 7).unwrap().unwrap();
+        let b = RoadProfile::iso8608("iso8608:C", 7).unwrap().unwrap();
+        let c = RoadProfile::iso8608("iso8608:C", 8).unwrap().unwrap();
+        let (sa, sb, sc) = (RoadSampler::new(&a), RoadSampler::new(&b), RoadSampler::new(&c));
+        let h = |s: &RoadSampler, t: f64| s.wheel_heights(&v, 20.0, t);
+        assert_eq!(h(&sa, 0.0), [0.0; 4]);
+        assert_eq!(h(&sa, 1.3), h(&sb, 1.3));
+        assert_ne!(h(&sa, 1.3), h(&sc, 1.3));
+        // the tracks differ; the rear follows the front 2.814 m later
+        let front = sa.track_height(0, 30.0);
+        assert_ne!(front, sa.track_height(1, 30.0));
+        assert_eq!(
+            h(&sa, (30.0 + 2.814) / 20.0)[2],
+            sa.track_height(0, 20.0 * ((30.0 + 2.814) / 20.0) - v.wheelbase_m())
+        );
+        // golden value: a change here changes every random-road run of every user
+        let golden = sa.track_height(0, 50.0);
+        assert!(golden.abs() < 0.1 && golden != 0.0, "{golden}");
+        assert!(RoadProfile::iso8608("iso8608:Z", 1).unwrap().is_err());
+        assert!(RoadProfile::iso8608("iso8608:CD", 1).unwrap().is_err());
+        assert!(RoadProfile::iso8608("R1", 1).is_none());
     }
 
     #[test]

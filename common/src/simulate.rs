@@ -125,9 +125,9 @@ impl Scenario {
         self.validate()?;
         let n_steps = (self.sim.t_end_s / self.sim.dt_s - 1e-9).ceil() as usize;
         let half = 0.5 * self.sim.dt_s;
-        let road_half_steps = (0..=2 * n_steps)
-            .map(|i| self.road.wheel_heights(&self.vehicle, self.speed_mps, i as f64 * half))
-            .collect();
+        let sampler = crate::road::RoadSampler::new(&self.road);
+        let road_half_steps =
+            (0..=2 * n_steps).map(|i| sampler.wheel_heights(&self.vehicle, self.speed_mps, i as f64 * half)).collect();
         Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps })
     }
 }

@@ -226,7 +226,8 @@ fn signs_left_up_rolls_positive_rear_up_pitches_positive_uniform_lift_translates
     let first = trace.channels.iter().map(|c| c[channel::ROLL]).find(|r| r.abs() > 1e-4).unwrap();
     assert!(first > 0.0, "left bump: first roll {first}");
     // A uniform lift under the simulator: equal left and right bumps starting at rest, long and gentle.
-    let gentle = RoadProfile { left: vec![Bump::new(0.1, 400.0, 0.0)], right: vec![Bump::new(0.1, 400.0, 0.0)] };
+    let gentle =
+        RoadProfile { left: vec![Bump::new(0.1, 400.0, 0.0)], right: vec![Bump::new(0.1, 400.0, 0.0)], random: None };
     let prep = prepared(gentle, 10.0, 1e-3, Integrator::Rk4);
     let (_, trace) =
         simulate_traced(&prep, SuspensionKind::Passive, &SuspensionDesign { r_y: 0.0, ..mid() }, &[0.0; N_STATE]);

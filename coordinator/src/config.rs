@@ -13,9 +13,12 @@ use common::vehicle::VehicleParams;
 /// Command-line flags that override the scenario of a config file (shared by `simulate` and `run`).
 #[derive(clap::Args, Debug, Default, Clone)]
 pub struct ScenarioFlags {
-    /// Road preset R1..R7 or a road TOML file (overrides the config file).
+    /// Road: preset R1..R7, ISO 8608 class iso8608:A..H, or a road TOML file (overrides the config file).
     #[arg(long)]
     pub road: Option<String>,
+    /// Seed of an ISO 8608 road's random phases.
+    #[arg(long)]
+    pub road_seed: Option<u64>,
     /// Vehicle speed, m/s.
     #[arg(long, allow_hyphen_values = true)]
     pub speed: Option<f64>,
@@ -40,6 +43,9 @@ impl ScenarioFlags {
         }
         if let Some(v) = self.speed {
             config.road.speed_mps = v;
+        }
+        if let Some(seed) = self.road_seed {
+            config.road.seed = seed;
         }
         if let Some(t) = self.t_end {
             config.simulation.t_end_s = t;
@@ -69,14 +75,17 @@ pub fn load_config(path: Option<&Path>, flags: &ScenarioFlags) -> Result<RunConf
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RoadConfig {
-    /// A preset name (R1..R7) or the path of a road TOML file (relative to the config file).
+    /// A preset name (R1..R7), an ISO 8608 random road `iso8608:A`..`iso8608:H`, or the path of
+    /// a road TOML file (relative to the config file).
     pub name: String,
     pub speed_mps: f64,
+    /// Seed of an ISO 8608 road's phases.
+    pub seed: u64,
 }
 
 impl Default for RoadConfig {
     fn default() -> Self {
-        Self { name: "R1".into(), speed_mps: 20.0 }
+        Self { name: "R1".into(), speed_mps: 20.0, seed: 1 }
     }
 }
 
@@ -211,8 +220,11 @@ impl RunConfig {
         Ok(config)
     }
 
-    /// Resolves the road: a preset by name, else a road file.
+    /// Resolves the road: a preset by name, an ISO 8608 class, else a road file.
     pub fn road_profile(&self) -> Result<RoadProfile> {
+        if let Some(road) = RoadProfile::iso8608(&self.road.name, self.road.seed) {
+            return road.map_err(anyhow::Error::msg);
+        }
         load_road(&self.road.name, &self.base_dir)
     }
 
@@ -236,7 +248,10 @@ pub fn load_road(name: &str, base_dir: &Path) -> Result<RoadProfile> {
     }
     let looks_like_file = name.ends_with(".toml") || name.contains('/') || name.contains('\\');
     if !looks_like_file {
-        bail!("unknown road preset `{name}`; presets are {}, or give a road file FILE.toml", PRESETS.join(", "));
+        bail!(
+            "unknown road preset `{name}`; presets are {}, iso8608:A to iso8608:H, or a road file FILE.toml",
+            PRESETS.join(", ")
+        );
     }
     let path = base_dir.join(name);
     let road: RoadProfile = read_toml(&path, "road file")?;
