@@ -2,6 +2,7 @@
 //!
 //! # Layout
 //! - [`vehicle`]: the fixed vehicle parameters (the paper's Table 1).
+//! - [`comfort`]: the ISO 2631-1 Wk weighting, analog and digital.
 //! - [`design`]: the design space (Table 2 plus skyhook gains) and the physical design it decodes to.
 //! - [`model`]: the 8-DOF full car as matrices M, C, K, B_r, B_a; natural modes; exact discretisation.
 //! - [`road`]: deterministic bump roads and the presets R1..R7.
@@ -10,6 +11,7 @@
 //! - [`protocol`]: the coordinator-worker wire protocol and key space (the only bytes in this crate).
 //! - [`problems`]: the `Problem` trait, the suspension problem and the benchmarks (ZDT, BNH, OSY).
 
+pub mod comfort;
 pub mod design;
 pub mod metrics;
 pub mod model;

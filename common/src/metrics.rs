@@ -5,13 +5,19 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::simulate::{Response, channel};
+use crate::simulate::{Response, channel, sums};
 
 /// How a metric is read off the channel peaks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Source {
     Peak(usize),
     LargestPeak(&'static [usize]),
+    /// Root mean square from a sum of squares.
+    Rms(usize),
+    /// Largest r.m.s. of several sums of squares.
+    LargestRms(&'static [usize]),
+    /// Vibration dose value (sum of a^4 dt)^(1/4).
+    Vdv(usize),
 }
 
 /// A named metric of a simulated design.
@@ -35,6 +41,10 @@ const TABLE: &[(&str, &str, Source)] = &[
     ("max_tyre_defl_21", "m", Source::Peak(channel::TYRE[2])),
     ("max_tyre_defl_22", "m", Source::Peak(channel::TYRE[3])),
     ("max_actuator_power", "W", Source::Peak(channel::ACTUATOR_POWER)),
+    ("rms_seat_acc", "m/s^2", Source::Rms(sums::SEAT_ACC_SQ)),
+    ("weighted_rms_seat_acc", "m/s^2", Source::Rms(sums::WEIGHTED_SQ)),
+    ("vdv_seat", "m/s^1.75", Source::Vdv(sums::WEIGHTED_4)),
+    ("rms_tyre_deflection", "m", Source::LargestRms(&sums::TYRE_SQ)),
 ];
 
 impl Metric {
@@ -62,15 +72,24 @@ impl Metric {
         })
     }
 
+    /// Whether the metric needs the comfort sums (`PreparedScenario::comfort`).
+    pub fn needs_comfort(self) -> bool {
+        matches!(TABLE[self.0].2, Source::Rms(_) | Source::LargestRms(_) | Source::Vdv(_))
+    }
+
     pub fn value(self, response: &Response) -> f64 {
+        // NaN-propagating max: a failed run must not look feasible.
+        let largest = |values: &mut dyn Iterator<Item = f64>| {
+            values.fold(f64::NEG_INFINITY, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
+        };
+        let sum = |i: usize| response.sums.map_or(f64::NAN, |s| s[i]);
+        let rms = |i: usize| (sum(i) / response.samples as f64).sqrt();
         match TABLE[self.0].2 {
             Source::Peak(c) => response.peaks[c],
-            Source::LargestPeak(cs) => {
-                cs.iter().map(|&c| response.peaks[c]).fold(f64::NEG_INFINITY, |a, b| {
-                    // NaN-propagating max: a failed run must not look feasible.
-                    if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }
-                })
-            }
+            Source::LargestPeak(cs) => largest(&mut cs.iter().map(|&c| response.peaks[c])),
+            Source::Rms(i) => rms(i),
+            Source::LargestRms(is) => largest(&mut is.iter().map(|&i| rms(i))),
+            Source::Vdv(i) => libm::pow(sum(i) * response.dt_s, 0.25),
         }
     }
 }

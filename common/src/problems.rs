@@ -359,9 +359,12 @@ impl ProblemSpec {
                 if objectives.is_empty() {
                     return Err("the suspension problem needs at least one objective".into());
                 }
+                let mut prepared = scenario.prepare()?;
+                prepared.comfort =
+                    objectives.iter().chain(constraints.iter().map(|c| &c.metric)).any(|m| m.needs_comfort());
                 Ok(Box::new(SuspensionProblem {
                     space: DesignSpace::new(*kind, design_space).map_err(|e| e.to_string())?,
-                    scenario: scenario.prepare()?,
+                    scenario: prepared,
                     objectives: objectives.clone(),
                     constraints: constraints.clone(),
                 }))

@@ -128,7 +128,7 @@ impl Scenario {
         let sampler = crate::road::RoadSampler::new(&self.road);
         let road_half_steps =
             (0..=2 * n_steps).map(|i| sampler.wheel_heights(&self.vehicle, self.speed_mps, i as f64 * half)).collect();
-        Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps })
+        Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps, comfort: false })
     }
 }
 
@@ -140,6 +140,8 @@ pub struct PreparedScenario {
     pub n_steps: usize,
     /// Road heights under the wheels at t = i dt / 2, i = 0..=2 n_steps.
     road_half_steps: Vec<[f64; N_CORNERS]>,
+    /// Also compute the comfort sums (Wk filter, r.m.s., VDV); about 10 % more work per step.
+    pub comfort: bool,
 }
 
 impl PreparedScenario {
@@ -153,11 +155,30 @@ impl PreparedScenario {
     }
 }
 
-/// Peaks of the output channels over the time grid: max |value| (max value for actuator power).
+/// Sums over the time grid behind the comfort metrics (ISO 2631-1).
+pub mod sums {
+    /// Sum of seat acceleration squared.
+    pub const SEAT_ACC_SQ: usize = 0;
+    /// Sum of the Wk-weighted seat acceleration squared.
+    pub const WEIGHTED_SQ: usize = 1;
+    /// Sum of the Wk-weighted seat acceleration to the fourth.
+    pub const WEIGHTED_4: usize = 2;
+    /// Sums of tyre deflection squared, per corner.
+    pub const TYRE_SQ: [usize; 4] = [3, 4, 5, 6];
+    pub const COUNT: usize = 7;
+}
+
+/// Peaks of the output channels over the time grid: max |value| (max value for actuator power),
+/// and (when the scenario asks for comfort metrics) the sums behind r.m.s. and VDV values.
 /// All NaN when the simulation did not stay finite.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Response {
     pub peaks: [f64; N_CHANNELS],
+    /// None when the scenario did not ask for them.
+    pub sums: Option<[f64; sums::COUNT]>,
+    /// Grid points summed.
+    pub samples: usize,
+    pub dt_s: f64,
 }
 
 /// Time histories of one simulation.
@@ -433,15 +454,49 @@ fn axpy(x: &State, h: f64, k: &State) -> State {
     r
 }
 
-/// RK4 over the whole grid for up to LANES designs; returns the peaks per lane.
+/// The Wk filter's state and the comfort sums, lane by lane.
+struct ComfortLanes {
+    sections: [crate::comfort::Biquad; 4],
+    z: [[V; 2]; 4],
+    sums: [V; sums::COUNT],
+}
+
+impl ComfortLanes {
+    fn new(dt_s: f64) -> Self {
+        Self { sections: crate::comfort::wk_digital(dt_s), z: [[V::ZERO; 2]; 4], sums: [V::ZERO; sums::COUNT] }
+    }
+
+    /// Adds one grid point (same arithmetic as `comfort::filter`, lane by lane).
+    #[inline(always)]
+    fn add(&mut self, out: &Outputs) {
+        let a = out[channel::SEAT_ACC];
+        let mut y = a;
+        for (s, z) in self.sections.iter().zip(self.z.iter_mut()) {
+            let x = y;
+            y = x * s.b[0] + z[0];
+            z[0] = x * s.b[1] - y * s.a[0] + z[1];
+            z[1] = x * s.b[2] - y * s.a[1];
+        }
+        let y2 = y * y;
+        self.sums[sums::SEAT_ACC_SQ] = self.sums[sums::SEAT_ACC_SQ] + a * a;
+        self.sums[sums::WEIGHTED_SQ] = self.sums[sums::WEIGHTED_SQ] + y2;
+        self.sums[sums::WEIGHTED_4] = self.sums[sums::WEIGHTED_4] + y2 * y2;
+        for (i, &c) in channel::TYRE.iter().enumerate() {
+            let t = out[c];
+            self.sums[sums::TYRE_SQ[i]] = self.sums[sums::TYRE_SQ[i]] + t * t;
+        }
+    }
+}
+
+/// RK4 over the whole grid for up to LANES designs; returns the peaks and sums per lane.
 #[inline(always)]
-fn rk4_lanes<const LAW: u8, R: Recorder>(
+fn rk4_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     prep: &PreparedScenario,
     kc: &KernelConsts,
     d: &LaneDesigns,
     x0: &State,
     rec: &mut R,
-) -> Outputs {
+) -> (Outputs, [V; sums::COUNT]) {
     let h = prep.dt_s();
     let (h2, h6) = (0.5 * h, h / 6.0);
     let mut x = *x0;
@@ -450,10 +505,14 @@ fn rk4_lanes<const LAW: u8, R: Recorder>(
     let mut out = [V::ZERO; N_CHANNELS];
     let mut scratch = [V::ZERO; N_CHANNELS];
     let mut peaks = [V::ZERO; N_CHANNELS];
+    let mut comfort = ComfortLanes::new(h);
     let road = &prep.road_half_steps;
     for k in 0..prep.n_steps {
         rhs::<LAW, true>(kc, d, &x, &road[2 * k], &mut k1, &mut out);
         update_peaks(&mut peaks, &out);
+        if COMFORT {
+            comfort.add(&out);
+        }
         rec.record(k, &x, &out);
         rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k1), &road[2 * k + 1], &mut k2, &mut scratch);
         rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k2), &road[2 * k + 1], &mut k3, &mut scratch);
@@ -465,60 +524,66 @@ fn rk4_lanes<const LAW: u8, R: Recorder>(
     }
     rhs::<LAW, true>(kc, d, &x, &road[2 * prep.n_steps], &mut k1, &mut out);
     update_peaks(&mut peaks, &out);
+    if COMFORT {
+        comfort.add(&out);
+    }
     rec.record(prep.n_steps, &x, &out);
     // A run that blew up reports NaN, never a plausible-looking peak.
     for l in 0..LANES {
         if !x.iter().all(|s| s.0[l].is_finite()) {
-            for peak in peaks.iter_mut() {
-                peak.0[l] = f64::NAN;
+            for v in peaks.iter_mut().chain(comfort.sums.iter_mut()) {
+                v.0[l] = f64::NAN;
             }
         }
     }
-    peaks
+    (peaks, comfort.sums)
 }
 
 macro_rules! with_law {
-    ($kind:expr, $f:ident, $($arg:expr),*) => {
-        match $kind {
-            SuspensionKind::Passive => $f::<LAW_PASSIVE, _>($($arg),*),
-            SuspensionKind::Active => $f::<LAW_ACTIVE, _>($($arg),*),
-            SuspensionKind::SemiActive => $f::<LAW_SEMI_ACTIVE, _>($($arg),*),
+    ($kind:expr, $comfort:expr, $f:ident, $($arg:expr),*) => {
+        match ($kind, $comfort) {
+            (SuspensionKind::Passive, false) => $f::<LAW_PASSIVE, false, _>($($arg),*),
+            (SuspensionKind::Active, false) => $f::<LAW_ACTIVE, false, _>($($arg),*),
+            (SuspensionKind::SemiActive, false) => $f::<LAW_SEMI_ACTIVE, false, _>($($arg),*),
+            (SuspensionKind::Passive, true) => $f::<LAW_PASSIVE, true, _>($($arg),*),
+            (SuspensionKind::Active, true) => $f::<LAW_ACTIVE, true, _>($($arg),*),
+            (SuspensionKind::SemiActive, true) => $f::<LAW_SEMI_ACTIVE, true, _>($($arg),*),
         }
     };
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
-fn rk4_lanes_avx512<const LAW: u8, R: Recorder>(
+fn rk4_lanes_avx512<const LAW: u8, const COMFORT: bool, R: Recorder>(
     prep: &PreparedScenario,
     kc: &KernelConsts,
     d: &LaneDesigns,
     x0: &State,
     rec: &mut R,
-) -> Outputs {
-    rk4_lanes::<LAW, R>(prep, kc, d, x0, rec)
+) -> (Outputs, [V; sums::COUNT]) {
+    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn rk4_lanes_avx2<const LAW: u8, R: Recorder>(
+fn rk4_lanes_avx2<const LAW: u8, const COMFORT: bool, R: Recorder>(
     prep: &PreparedScenario,
     kc: &KernelConsts,
     d: &LaneDesigns,
     x0: &State,
     rec: &mut R,
-) -> Outputs {
-    rk4_lanes::<LAW, R>(prep, kc, d, x0, rec)
+) -> (Outputs, [V; sums::COUNT]) {
+    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
 }
 
-fn rk4_portable<const LAW: u8, R: Recorder>(
+fn rk4_portable<const LAW: u8, const COMFORT: bool, R: Recorder>(
     prep: &PreparedScenario,
     kc: &KernelConsts,
     d: &LaneDesigns,
     x0: &State,
     rec: &mut R,
-) -> Outputs {
-    rk4_lanes::<LAW, R>(prep, kc, d, x0, rec)
+) -> (Outputs, [V; sums::COUNT]) {
+    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
 }
 
 /// Picks the widest vector unit this CPU has. The arithmetic is the same in every variant (no
@@ -530,19 +595,20 @@ fn rk4_dispatch<R: Recorder>(
     d: &LaneDesigns,
     x0: &State,
     rec: &mut R,
-) -> Outputs {
+) -> (Outputs, [V; sums::COUNT]) {
+    let comfort = prep.comfort;
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
             // SAFETY: the features the function is compiled for were just detected.
-            return unsafe { with_law!(kind, rk4_lanes_avx512, prep, kc, d, x0, rec) };
+            return unsafe { with_law!(kind, comfort, rk4_lanes_avx512, prep, kc, d, x0, rec) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             // SAFETY: as above.
-            return unsafe { with_law!(kind, rk4_lanes_avx2, prep, kc, d, x0, rec) };
+            return unsafe { with_law!(kind, comfort, rk4_lanes_avx2, prep, kc, d, x0, rec) };
         }
     }
-    with_law!(kind, rk4_portable, prep, kc, d, x0, rec)
+    with_law!(kind, comfort, rk4_portable, prep, kc, d, x0, rec)
 }
 
 fn lanes_from_state(x0: &[f64; N_STATE]) -> State {
@@ -560,8 +626,13 @@ pub fn simulate_batch(prep: &PreparedScenario, kind: SuspensionKind, designs: &[
             let x0 = [V::ZERO; N_STATE];
             let mut responses = Vec::with_capacity(designs.len());
             for chunk in designs.chunks(LANES) {
-                let peaks = rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &x0, &mut NoRecorder);
-                responses.extend((0..chunk.len()).map(|l| Response { peaks: std::array::from_fn(|c| peaks[c].0[l]) }));
+                let (peaks, sums) = rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &x0, &mut NoRecorder);
+                responses.extend((0..chunk.len()).map(|l| Response {
+                    peaks: std::array::from_fn(|c| peaks[c].0[l]),
+                    sums: prep.comfort.then(|| std::array::from_fn(|c| sums[c].0[l])),
+                    samples: prep.n_steps + 1,
+                    dt_s: prep.dt_s(),
+                }));
             }
             responses
         }
@@ -585,10 +656,18 @@ pub fn simulate_traced(
     x0: &[f64; N_STATE],
 ) -> (Response, Trace) {
     let mut trace = Trace::default();
+    // A single traced design always gets every metric.
+    let comfortable;
+    let prep = if prep.comfort {
+        prep
+    } else {
+        comfortable = PreparedScenario { comfort: true, ..prep.clone() };
+        &comfortable
+    };
     let response = match prep.scenario.sim.integrator {
         Integrator::Rk4 => {
             let kc = KernelConsts::new(&prep.scenario.vehicle);
-            let peaks = rk4_dispatch(
+            let (peaks, sums) = rk4_dispatch(
                 kind,
                 prep,
                 &kc,
@@ -596,7 +675,12 @@ pub fn simulate_traced(
                 &lanes_from_state(x0),
                 &mut (&mut trace, prep.dt_s()),
             );
-            Response { peaks: std::array::from_fn(|c| peaks[c].0[0]) }
+            Response {
+                peaks: std::array::from_fn(|c| peaks[c].0[0]),
+                sums: Some(std::array::from_fn(|c| sums[c].0[0])),
+                samples: prep.n_steps + 1,
+                dt_s: prep.dt_s(),
+            }
         }
         Integrator::Exact => simulate_exact(prep, kind, design, x0, Some(&mut trace)),
     };
@@ -618,6 +702,8 @@ fn simulate_exact(
     let damping = model.closed_loop_damping(kind);
     let mut x = Vec16::from_column_slice(x0);
     let mut peaks = [0.0f64; N_CHANNELS];
+    let mut seat_acc = Vec::with_capacity(prep.n_steps + 1);
+    let mut tyre_sq = [0.0f64; N_CORNERS];
     for k in 0..=prep.n_steps {
         let u = nalgebra::Vector4::from(prep.road_at_step(k));
         let q = x.fixed_rows::<N_DOF>(0).into_owned();
@@ -643,6 +729,10 @@ fn simulate_exact(
             let value = if c == channel::ACTUATOR_POWER { out[c] } else { out[c].abs() };
             peaks[c] = peaks[c].max(value);
         }
+        seat_acc.push(out[channel::SEAT_ACC]);
+        for (i, &c) in channel::TYRE.iter().enumerate() {
+            tyre_sq[i] += out[c] * out[c];
+        }
         if let Some(t) = trace.as_deref_mut() {
             t.t_s.push(k as f64 * prep.dt_s());
             t.channels.push(out);
@@ -653,10 +743,19 @@ fn simulate_exact(
             x = phi * x + gamma_now * u + gamma_next * u_next;
         }
     }
+    let weighted = crate::comfort::filter(&seat_acc, &crate::comfort::wk_digital(prep.dt_s()));
+    let mut sums = [0.0; sums::COUNT];
+    sums[sums::SEAT_ACC_SQ] = seat_acc.iter().map(|a| a * a).sum();
+    sums[sums::WEIGHTED_SQ] = weighted.iter().map(|a| a * a).sum();
+    sums[sums::WEIGHTED_4] = weighted.iter().map(|a| a.powi(4)).sum();
+    for i in 0..N_CORNERS {
+        sums[sums::TYRE_SQ[i]] = tyre_sq[i];
+    }
     if !x.iter().all(|v| v.is_finite()) {
         peaks = [f64::NAN; N_CHANNELS];
+        sums = [f64::NAN; sums::COUNT];
     }
-    Response { peaks }
+    Response { peaks, sums: Some(sums), samples: prep.n_steps + 1, dt_s: prep.dt_s() }
 }
 
 /// x' of one design at state `x` with road heights `road`, through the simulator's own kernel
