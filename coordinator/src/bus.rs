@@ -668,7 +668,11 @@ impl Dispatcher {
                         items.extend(lease.items);
                     }
                 }
-                warn!(run = %self.run, worker = %worker, workers = self.alive.len(), requeued = items.len(), "worker left");
+                if items.is_empty() {
+                    info!(run = %self.run, worker = %worker, workers = self.alive.len(), "worker left");
+                } else {
+                    warn!(run = %self.run, worker = %worker, workers = self.alive.len(), requeued = items.len(), "worker left holding a lease");
+                }
                 if router_lost && !items.is_empty() {
                     // We lost the router, not necessarily the worker. Re-queue now, judge later.
                     self.requeue(&items, Requeue::RouterLost);

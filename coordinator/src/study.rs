@@ -359,6 +359,10 @@ const PAPER_ROLL_REDUCTION: [&str; 3] = ["-", "52 %", "55 %"];
 
 struct Chosen {
     kind: SuspensionKind,
+    /// Names of the objectives, in order.
+    objective_names: Vec<String>,
+    /// Every front member's objectives.
+    front_objectives: Vec<Vec<f64>>,
     objectives: Vec<f64>,
     variables: Vec<(String, f64)>,
     constraints: Vec<f64>,
@@ -403,6 +407,8 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
         write_atomically(&job.out_dir.join("chosen.json"), serde_json::to_string_pretty(&chosen_doc)?.as_bytes())?;
         chosen.push(Chosen {
             kind,
+            objective_names: config.objectives.objectives.iter().map(|m| m.name().to_string()).collect(),
+            front_objectives: objectives.clone(),
             objectives: f,
             variables: front.variables.iter().cloned().zip(x).collect(),
             constraints: g,
@@ -430,8 +436,52 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
     Ok(())
 }
 
+/// An axis label for a metric: what it is, with its unit.
+fn axis_label(name: &str) -> String {
+    let unit = common::metrics::Metric::from_name(name).map(|m| m.unit().replace("^2", "²")).unwrap_or_default();
+    let what = match name {
+        "max_seat_acc" => "peak seat acceleration".to_string(),
+        "max_roll" => "peak roll angle".to_string(),
+        other => other.replace('_', " "),
+    };
+    format!("{what} ({unit})")
+}
+
 fn write_suspension_plots(out: &Path, chosen: &[Chosen]) -> Result<()> {
-    let (x, y) = ("peak seat acceleration (m/s²)", "peak roll angle (rad)");
+    let names = &chosen[0].objective_names;
+    let (x_label, y_label) = (axis_label(&names[0]), axis_label(&names[1]));
+    let (x, y) = (x_label.as_str(), y_label.as_str());
+    if names.len() >= 3 {
+        // Three or more objectives: every pair of them, each front projected.
+        let pairs: Vec<(usize, usize)> =
+            (0..names.len()).flat_map(|i| (i + 1..names.len()).map(move |j| (i, j))).collect();
+        let series: Vec<Vec<Series>> = pairs
+            .iter()
+            .map(|&(i, j)| {
+                chosen
+                    .iter()
+                    .map(|c| Series {
+                        label: c.kind.name().into(),
+                        points: c.front_objectives.iter().map(|o| (o[i], o[j])).collect(),
+                    })
+                    .collect()
+            })
+            .collect();
+        let labels: Vec<(String, String)> =
+            pairs.iter().map(|&(i, j)| (axis_label(&names[i]), axis_label(&names[j]))).collect();
+        let charts: Vec<Chart> = series
+            .iter()
+            .zip(&labels)
+            .map(|(s, (a, b))| Chart {
+                title: "Pareto fronts, projected",
+                x_label: a,
+                y_label: b,
+                series: s,
+                scatter: true,
+            })
+            .collect();
+        plots::save(&out.join("fronts-pairs"), &charts, 2)?;
+    }
     let all: Vec<Series> =
         chosen.iter().map(|c| Series { label: c.kind.name().into(), points: c.front.clone() }).collect();
     plots::save(

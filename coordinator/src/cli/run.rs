@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
+use common::metrics::{ConstraintSpec, Metric};
 use worker::bus::BusArgs;
 
 use crate::config::{Pick, ScenarioFlags, load_config};
@@ -55,6 +56,14 @@ pub struct RunArgs {
     /// Output directory.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Objectives to minimise, two or more metric names: max_seat_acc,max_roll (default), or any of
+    /// the metrics `simulate` prints (weighted_rms_seat_acc, vdv_seat, rms_tyre_deflection, ...).
+    #[arg(long, value_delimiter = ',')]
+    objectives: Vec<String>,
+    /// Constraints as metric<=limit, comma-separated (default: the paper's tyre deflection <= 0.05 m
+    /// and suspension travel <= 0.127 m). `none` for no constraint.
+    #[arg(long, value_delimiter = ',')]
+    constraints: Vec<String>,
     /// Which design of each front to simulate and report: knee, min-seat or min-roll.
     #[arg(long, value_enum)]
     pick: Option<Pick>,
@@ -137,6 +146,17 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
     if args.diagnostic_abort_below.is_some() {
         c.diagnostic.abort_below = args.diagnostic_abort_below;
     }
+    if !args.objectives.is_empty() {
+        c.objectives.objectives = args
+            .objectives
+            .iter()
+            .map(|n| Metric::from_name(n.trim()))
+            .collect::<Result<_, _>>()
+            .map_err(anyhow::Error::msg)?;
+    }
+    if !args.constraints.is_empty() {
+        c.objectives.constraints = parse_constraints(&args.constraints)?;
+    }
     set(&mut c.output.dir, args.out.clone());
     set(&mut c.output.pick, args.pick);
     c.output.plots &= !args.no_plots;
@@ -144,6 +164,28 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
         c.output.checkpoint = args.checkpoint.clone();
     }
     Ok(c)
+}
+
+/// `metric<=limit` items; `none` alone means no constraints.
+fn parse_constraints(items: &[String]) -> Result<Vec<ConstraintSpec>> {
+    if items.len() == 1 && items[0].trim() == "none" {
+        return Ok(vec![]);
+    }
+    items
+        .iter()
+        .map(|item| {
+            let (name, limit) = item
+                .split_once("<=")
+                .ok_or_else(|| anyhow::anyhow!("constraint `{item}` is not of the form metric<=limit"))?;
+            let metric = Metric::from_name(name.trim()).map_err(anyhow::Error::msg)?;
+            let limit: f64 =
+                limit.trim().parse().map_err(|_| anyhow::anyhow!("constraint `{item}`: `{limit}` is not a number"))?;
+            anyhow::ensure!(limit.is_finite(), "constraint `{item}`: the limit must be finite");
+            // The paper's two constraints keep their names.
+            let paper = ConstraintSpec::paper().into_iter().find(|c| c.metric == metric && c.limit == limit);
+            Ok(paper.unwrap_or(ConstraintSpec { name: metric.name().to_string(), metric, limit }))
+        })
+        .collect()
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
@@ -154,6 +196,11 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     // Refuse bad settings before anything is created or written.
     config.optimizer.validate().map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(
+        config.problem.name != "suspension" || config.objectives.objectives.len() >= 2,
+        "give two or more objectives (got {})",
+        config.objectives.objectives.len()
+    );
     crate::study::jobs(&config)?;
     if run_study(&config, None, args.quiet)? {
         std::process::exit(130);
