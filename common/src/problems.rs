@@ -266,12 +266,17 @@ impl Problem for Benchmark {
     }
 }
 
-/// The paper's problem: a suspension kind over a design space, scored by named metrics.
+/// The paper's problem: a suspension kind over a design space, scored by named metrics, on one
+/// road or (robust design) on several.
 pub struct SuspensionProblem {
     pub space: DesignSpace,
     pub scenario: PreparedScenario,
     pub objectives: Vec<Metric>,
     pub constraints: Vec<ConstraintSpec>,
+    /// More roads every design is scored on.
+    pub extra_scenarios: Vec<PreparedScenario>,
+    /// How objectives over the roads combine (constraints always take the worst road).
+    pub aggregate: Aggregate,
 }
 
 impl SuspensionProblem {
@@ -282,6 +287,8 @@ impl SuspensionProblem {
             scenario,
             objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
             constraints: ConstraintSpec::paper(),
+            extra_scenarios: vec![],
+            aggregate: Aggregate::Worst,
         }
     }
 }
@@ -312,14 +319,36 @@ impl Problem for SuspensionProblem {
             xs.iter().map(|x| self.space.validate(x).map_err(|e| e.to_string())).collect();
         let designs: Vec<_> =
             xs.iter().zip(&checked).filter(|(_, ok)| ok.is_ok()).map(|(x, _)| self.space.decode(x)).collect();
-        let mut responses = simulate_batch(&self.scenario, self.space.kind(), &designs).into_iter();
+        // One batch per road; then each design's scores combine over the roads.
+        let per_road: Vec<Vec<crate::simulate::Response>> = std::iter::once(&self.scenario)
+            .chain(&self.extra_scenarios)
+            .map(|scenario| simulate_batch(scenario, self.space.kind(), &designs))
+            .collect();
+        let n_roads = per_road.len() as f64;
+        let combine = |values: &mut dyn Iterator<Item = f64>, aggregate: Aggregate| match aggregate {
+            // NaN-propagating: a road on which the simulation failed fails the design.
+            Aggregate::Worst => {
+                values.fold(f64::NEG_INFINITY, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
+            }
+            Aggregate::Mean => values.sum::<f64>() / n_roads,
+        };
+        let mut next = 0;
         checked
             .into_iter()
             .map(|ok| {
                 ok?;
-                let r = responses.next().expect("one response per valid design");
-                let f = self.objectives.iter().map(|m| m.value(&r)).collect();
-                let g = self.constraints.iter().map(|c| c.value(&r)).collect();
+                let d = next;
+                next += 1;
+                let f = self
+                    .objectives
+                    .iter()
+                    .map(|m| combine(&mut per_road.iter().map(|r| m.value(&r[d])), self.aggregate))
+                    .collect();
+                let g = self
+                    .constraints
+                    .iter()
+                    .map(|c| combine(&mut per_road.iter().map(|r| c.value(&r[d])), Aggregate::Worst))
+                    .collect();
                 finite_scores(f, g).map_err(|_| "the simulation did not stay finite".to_string())
             })
             .collect()
@@ -334,6 +363,26 @@ pub struct SuspensionSpec {
     pub design_space: DesignSpaceConfig,
     pub objectives: Vec<Metric>,
     pub constraints: Vec<ConstraintSpec>,
+    /// Score each design over more roads as well (robust design).
+    pub robust: Option<Robust>,
+}
+
+/// How a design's scores over several roads become one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Aggregate {
+    /// The worst road decides each objective.
+    #[default]
+    Worst,
+    /// The mean over the roads.
+    Mean,
+}
+
+/// Extra roads a design is scored on, besides the scenario's own; constraints must hold on all.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Robust {
+    pub roads: Vec<crate::road::RoadProfile>,
+    pub aggregate: Aggregate,
 }
 
 /// A problem as data: what the coordinator sends to workers so they can build the same problem.
@@ -354,19 +403,28 @@ impl ProblemSpec {
                 .map(|b| Box::new(b) as Box<dyn Problem>)
                 .ok_or_else(|| format!("unknown benchmark `{name}`")),
             ProblemSpec::Suspension(spec) => {
-                let SuspensionSpec { kind, scenario, design_space, objectives, constraints } = spec.as_ref();
+                let SuspensionSpec { kind, scenario, design_space, objectives, constraints, robust } = spec.as_ref();
                 check_integrator(*kind, scenario.sim.integrator)?;
                 if objectives.is_empty() {
                     return Err("the suspension problem needs at least one objective".into());
                 }
-                let mut prepared = scenario.prepare()?;
-                prepared.comfort =
-                    objectives.iter().chain(constraints.iter().map(|c| &c.metric)).any(|m| m.needs_comfort());
+                let comfort = objectives.iter().chain(constraints.iter().map(|c| &c.metric)).any(|m| m.needs_comfort());
+                let prepare = |road: &crate::road::RoadProfile| {
+                    let mut prepared = Scenario { road: road.clone(), ..scenario.clone() }.prepare()?;
+                    prepared.comfort = comfort;
+                    Ok::<_, String>(prepared)
+                };
+                let extra = match robust {
+                    Some(r) => r.roads.iter().map(prepare).collect::<Result<Vec<_>, _>>()?,
+                    None => vec![],
+                };
                 Ok(Box::new(SuspensionProblem {
                     space: DesignSpace::new(*kind, design_space).map_err(|e| e.to_string())?,
-                    scenario: prepared,
+                    scenario: prepare(&scenario.road)?,
                     objectives: objectives.clone(),
                     constraints: constraints.clone(),
+                    extra_scenarios: extra,
+                    aggregate: robust.as_ref().map(|r| r.aggregate).unwrap_or_default(),
                 }))
             }
             ProblemSpec::Diagnostic(d) => {

@@ -255,9 +255,17 @@ impl RoadProfile {
         RoadSampler::new(self).wheel_heights(vehicle, speed_mps, t_s)
     }
 
-    /// A random road of an ISO 8608 class, named `iso8608:C` (class letter A-H).
+    /// A random road of an ISO 8608 class, named `iso8608:C` (class letter A-H), or
+    /// `iso8608:C:7` with its own seed (overriding `seed`).
     pub fn iso8608(name: &str, seed: u64) -> Option<Result<Self, String>> {
-        let class = name.strip_prefix("iso8608:").or_else(|| name.strip_prefix("ISO8608:"))?;
+        let rest = name.strip_prefix("iso8608:").or_else(|| name.strip_prefix("ISO8608:"))?;
+        let (class, seed) = match rest.split_once(':') {
+            Some((class, s)) => match s.parse() {
+                Ok(seed) => (class, seed),
+                Err(_) => return Some(Err(format!("`{name}`: `{s}` is not a seed"))),
+            },
+            None => (rest, seed),
+        };
         let mut chars = class.chars();
         let (Some(c), None) = (chars.next(), chars.next()) else {
             return Some(Err(format!("`{name}`: expected iso8608:A to iso8608:H")));

@@ -122,6 +122,30 @@ impl Default for ObjectivesConfig {
     }
 }
 
+/// Robust design (the `[robust]` table): each design is also scored on more roads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobustConfig {
+    /// `worst` or `mean` turns robust design on (each kind is then optimised twice: on the road
+    /// alone, and on the road plus `roads`); absent, it is off.
+    pub aggregate: Option<common::problems::Aggregate>,
+    /// Roads scored besides the main one (presets, `iso8608:C:SEED`, or road files).
+    pub roads: Vec<String>,
+    /// Roads neither design was tuned on, for the report's comparison.
+    pub held_out: Vec<String>,
+}
+
+impl Default for RobustConfig {
+    fn default() -> Self {
+        let s = |v: &[&str]| v.iter().map(|r| r.to_string()).collect();
+        Self {
+            aggregate: None,
+            roads: s(&["iso8608:C:1", "iso8608:C:2", "iso8608:C:3"]),
+            held_out: s(&["R2", "R5", "R7", "iso8608:C:101", "iso8608:D:102"]),
+        }
+    }
+}
+
 /// Where evaluations run (the `[transport]` table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -199,6 +223,7 @@ pub struct RunConfig {
     pub simulation: SimSettings,
     pub design_space: DesignSpaceConfig,
     pub objectives: ObjectivesConfig,
+    pub robust: RobustConfig,
     pub diagnostic: common::problems::Diagnostic,
     pub transport: TransportConfig,
     pub output: OutputConfig,
@@ -222,10 +247,15 @@ impl RunConfig {
 
     /// Resolves the road: a preset by name, an ISO 8608 class, else a road file.
     pub fn road_profile(&self) -> Result<RoadProfile> {
-        if let Some(road) = RoadProfile::iso8608(&self.road.name, self.road.seed) {
+        self.named_road(&self.road.name)
+    }
+
+    /// Any road by name, as `[road] name` is read.
+    pub fn named_road(&self, name: &str) -> Result<RoadProfile> {
+        if let Some(road) = RoadProfile::iso8608(name, self.road.seed) {
             return road.map_err(anyhow::Error::msg);
         }
-        load_road(&self.road.name, &self.base_dir)
+        load_road(name, &self.base_dir)
     }
 
     /// The scenario (car, road, speed, time grid), validated.

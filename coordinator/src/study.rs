@@ -28,12 +28,14 @@ use crate::run::{RunState, optimise_from, write_atomically, write_results, write
 /// One optimisation of a study.
 pub struct Job {
     pub kind: Option<SuspensionKind>,
+    /// Scored over the robust roads too.
+    pub robust: bool,
     pub out_dir: PathBuf,
     pub spec: ProblemSpec,
 }
 
 /// The problem of one job, as data workers can rebuild.
-pub fn problem_spec(config: &RunConfig, kind: Option<SuspensionKind>) -> Result<ProblemSpec> {
+pub fn problem_spec(config: &RunConfig, kind: Option<SuspensionKind>, robust: bool) -> Result<ProblemSpec> {
     let name = config.problem.name.as_str();
     if Benchmark::from_name(name).is_some() {
         return Ok(ProblemSpec::Benchmark(name.to_string()));
@@ -45,6 +47,13 @@ pub fn problem_spec(config: &RunConfig, kind: Option<SuspensionKind>) -> Result<
             design_space: config.design_space.clone(),
             objectives: config.objectives.objectives.clone(),
             constraints: config.objectives.constraints.clone(),
+            robust: match (robust, config.robust.aggregate) {
+                (true, Some(aggregate)) => Some(common::problems::Robust {
+                    roads: config.robust.roads.iter().map(|r| config.named_road(r)).collect::<Result<_>>()?,
+                    aggregate,
+                }),
+                _ => None,
+            },
         }))),
         ("diagnostic", _) => Ok(ProblemSpec::Diagnostic(config.diagnostic.clone())),
         _ => bail!(
@@ -53,24 +62,34 @@ pub fn problem_spec(config: &RunConfig, kind: Option<SuspensionKind>) -> Result<
     }
 }
 
-/// The jobs of a study: three kinds for `--suspension all`, else one.
+/// The jobs of a study: three kinds for `--suspension all`, else one; with robust design on,
+/// each kind twice (on its road, and robust over more roads, into `<kind>-robust`).
 pub fn jobs(config: &RunConfig) -> Result<Vec<Job>> {
     let out = &config.output.dir;
     if config.problem.name != "suspension" {
-        return Ok(vec![Job { kind: None, out_dir: out.clone(), spec: problem_spec(config, None)? }]);
+        return Ok(vec![Job {
+            kind: None,
+            robust: false,
+            out_dir: out.clone(),
+            spec: problem_spec(config, None, false)?,
+        }]);
     }
     let kinds: Vec<SuspensionKind> = match config.problem.suspension.as_str() {
         "all" => SuspensionKind::ALL.to_vec(),
         one => vec![one.parse().map_err(anyhow::Error::msg)?],
     };
-    let several = kinds.len() > 1;
-    kinds
-        .into_iter()
-        .map(|k| {
-            let out_dir = if several { out.join(k.name()) } else { out.clone() };
-            Ok(Job { kind: Some(k), out_dir, spec: problem_spec(config, Some(k))? })
-        })
-        .collect()
+    let robust = config.robust.aggregate.is_some();
+    let several = kinds.len() > 1 || robust;
+    let mut jobs = Vec::new();
+    for k in kinds {
+        let out_dir = if several { out.join(k.name()) } else { out.clone() };
+        jobs.push(Job { kind: Some(k), robust: false, out_dir, spec: problem_spec(config, Some(k), false)? });
+        if robust {
+            let out_dir = out.join(format!("{}-robust", k.name()));
+            jobs.push(Job { kind: Some(k), robust: true, out_dir, spec: problem_spec(config, Some(k), true)? });
+        }
+    }
+    Ok(jobs)
 }
 
 /// The evaluator the configuration asks for: direct threads, or the bus (in-process worker
@@ -201,7 +220,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool) ->
             None => RunState::new(problem.as_ref(), config.optimizer.clone())?,
         };
         let mut evaluator = make_evaluator(config, &job.spec, problem.variable_names().len())?;
-        let label = job.kind.map_or(problem.id(), |k| k.name().to_string());
+        let label = job.kind.map_or(problem.id(), |k| if job.robust { format!("{k} robust") } else { k.to_string() });
         if !quiet {
             eprintln!(
                 "run: {} | pop {} | {} generations | seed {} | {}",
@@ -359,6 +378,8 @@ const PAPER_ROLL_REDUCTION: [&str; 3] = ["-", "52 %", "55 %"];
 
 struct Chosen {
     kind: SuspensionKind,
+    robust: bool,
+    x: Vec<f64>,
     /// Names of the objectives, in order.
     objective_names: Vec<String>,
     /// Every front member's objectives.
@@ -407,16 +428,19 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
         write_atomically(&job.out_dir.join("chosen.json"), serde_json::to_string_pretty(&chosen_doc)?.as_bytes())?;
         chosen.push(Chosen {
             kind,
+            robust: job.robust,
+            x: x.clone(),
             objective_names: config.objectives.objectives.iter().map(|m| m.name().to_string()).collect(),
             front_objectives: objectives.clone(),
             objectives: f,
-            variables: front.variables.iter().cloned().zip(x).collect(),
+            variables: front.variables.iter().cloned().zip(x.iter().copied()).collect(),
             constraints: g,
             trace,
             front: points,
             front_size: front.designs.len(),
         });
     }
+    let (robust, chosen): (Vec<Chosen>, Vec<Chosen>) = chosen.into_iter().partition(|c| c.robust);
     if config.output.plots {
         let hv = Chart {
             title: "Hypervolume of the front",
@@ -431,9 +455,64 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
         }
     }
     if !chosen.is_empty() {
-        write_atomically(&out.join("report.md"), suspension_report(config, &chosen).as_bytes())?;
+        let mut report = suspension_report(config, &chosen);
+        if !robust.is_empty() {
+            report.push_str(&robust_section(config, &chosen, &robust)?);
+        }
+        write_atomically(&out.join("report.md"), report.as_bytes())?;
     }
     Ok(())
+}
+
+/// The report's comparison of each kind's paper optimum with its robust optimum on roads
+/// neither was tuned on.
+fn robust_section(config: &RunConfig, chosen: &[Chosen], robust: &[Chosen]) -> Result<String> {
+    use std::fmt::Write;
+    let mut r = String::new();
+    let names: Vec<String> = config.objectives.objectives.iter().map(|m| m.name().to_string()).collect();
+    let _ = writeln!(r, "\n## Robust designs on roads neither was tuned on\n");
+    let aggregate = match config.robust.aggregate {
+        Some(common::problems::Aggregate::Mean) => "mean",
+        _ => "worst case",
+    };
+    let _ = writeln!(
+        r,
+        "Each kind was also optimised over its road plus {} ({aggregate} of each objective over the roads; constraints on every road). Both chosen designs are scored here on {}.\n",
+        config.robust.roads.join(", "),
+        config.robust.held_out.join(", ")
+    );
+    let header: String = names.iter().map(|n| format!(" paper's design: {n} | robust design: {n} |")).collect();
+    let _ = writeln!(r, "| suspension | road |{header}");
+    let _ = writeln!(r, "|---|---|{}", "---|---|".repeat(names.len()));
+    for paper in chosen {
+        let Some(rob) = robust.iter().find(|c| c.kind == paper.kind) else { continue };
+        let mut worst = [vec![f64::NEG_INFINITY; names.len()], vec![f64::NEG_INFINITY; names.len()]];
+        for road in &config.robust.held_out {
+            let mut cfg = config.clone();
+            cfg.road.name = road.clone();
+            let problem = problem_spec(&cfg, Some(paper.kind), false)?.build().map_err(anyhow::Error::msg)?;
+            let scores = problem.evaluate_batch(&[paper.x.clone(), rob.x.clone()]);
+            let mut row = format!("| {} | {road} |", paper.kind);
+            let values: Vec<Vec<f64>> = scores
+                .iter()
+                .map(|s| s.as_ref().map(|s| s.objectives.clone()).unwrap_or(vec![f64::NAN; names.len()]))
+                .collect();
+            for k in 0..names.len() {
+                let _ = write!(row, " {:.4} | {:.4} |", values[0][k], values[1][k]);
+                for d in 0..2 {
+                    worst[d][k] = worst[d][k].max(values[d][k]);
+                }
+            }
+            let _ = writeln!(r, "{row}");
+        }
+        let mut row = format!("| {} | **worst of these** |", paper.kind);
+        for k in 0..names.len() {
+            let _ = write!(row, " **{:.4}** | **{:.4}** |", worst[0][k], worst[1][k]);
+        }
+        let _ = writeln!(r, "{row}");
+    }
+    let _ = writeln!(r, "\nThe robust runs' files are in `<kind>-robust/`.");
+    Ok(r)
 }
 
 /// An axis label for a metric: what it is, with its unit.

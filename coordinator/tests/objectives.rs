@@ -22,6 +22,7 @@ fn a_three_objective_run_ends_with_a_front_that_dominates_its_first() {
         design_space: Default::default(),
         objectives,
         constraints: ConstraintSpec::paper(),
+        robust: None,
     }));
     let problem = spec.build().unwrap();
     let state = RunState::new(
@@ -99,4 +100,64 @@ fn objectives_and_constraints_are_chosen_by_name_on_the_command_line() {
             assert!(!out.status.success() && err.contains(expected), "{flag} {value}: {err}");
         }
     }
+}
+
+#[test]
+fn robust_scores_are_the_worst_or_the_mean_over_the_roads() {
+    use common::problems::{Aggregate, Robust};
+    use common::road::RoadProfile;
+    let roads = [
+        RoadProfile::preset("R1").unwrap(),
+        RoadProfile::preset("R7").unwrap(),
+        RoadProfile::iso8608("iso8608:C:5", 0).unwrap().unwrap(),
+    ];
+    let spec = |road: &RoadProfile, robust: Option<Robust>| {
+        ProblemSpec::Suspension(Box::new(SuspensionSpec {
+            kind: SuspensionKind::Active,
+            scenario: Scenario { road: road.clone(), ..Scenario::default() },
+            design_space: Default::default(),
+            objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
+            constraints: ConstraintSpec::paper(),
+            robust,
+        }))
+        .build()
+        .unwrap()
+    };
+    let x: Vec<f64> = spec(&roads[0], None).bounds().iter().map(|(l, u)| l + 0.3 * (u - l)).collect();
+    let single: Vec<_> =
+        roads.iter().map(|r| spec(r, None).evaluate_batch(std::slice::from_ref(&x))[0].clone().unwrap()).collect();
+    for aggregate in [Aggregate::Worst, Aggregate::Mean] {
+        let robust = spec(&roads[0], Some(Robust { roads: roads[1..].to_vec(), aggregate }));
+        let scores = robust.evaluate_batch(std::slice::from_ref(&x))[0].clone().unwrap();
+        for k in 0..2 {
+            let values: Vec<f64> = single.iter().map(|s| s.objectives[k]).collect();
+            let expected = match aggregate {
+                Aggregate::Worst => values.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+                Aggregate::Mean => values.iter().sum::<f64>() / 3.0,
+            };
+            assert_eq!(scores.objectives[k], expected, "{aggregate:?} objective {k}");
+        }
+        for k in 0..2 {
+            let worst = single.iter().map(|s| s.constraints[k]).fold(f64::NEG_INFINITY, f64::max);
+            assert_eq!(scores.constraints[k], worst, "constraints hold on every road");
+        }
+    }
+}
+
+#[test]
+fn a_robust_study_reports_both_designs_on_held_out_roads() {
+    let dir = std::env::temp_dir().join(format!("robust-{}", std::process::id()));
+    let out = Command::new(env!("CARGO_BIN_EXE_coordinator"))
+        .args(["run", "--suspension", "semi-active", "--robust", "mean", "--robust-roads", "iso8608:C:1,R7"])
+        .args(["--pop", "12", "--generations", "3", "--quiet", "--no-plots", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(dir.join("semi-active").join("front.csv").exists());
+    assert!(dir.join("semi-active-robust").join("front.csv").exists());
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("## Robust designs on roads neither was tuned on"), "{report}");
+    assert!(report.contains("| semi-active | iso8608:C:101 |") && report.contains("worst of these"));
+    std::fs::remove_dir_all(&dir).ok();
 }

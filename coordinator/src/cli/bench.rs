@@ -231,6 +231,7 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
         design_space: Default::default(),
         objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
         constraints: ConstraintSpec::paper(),
+        robust: None,
     }));
     let (bus, direct) = measure(suspension, 2_000, 4 * args.repeat.max(3))?;
     let (b, d) = (2_000.0 / median(bus), 2_000.0 / median(direct));

@@ -64,6 +64,13 @@ pub struct RunArgs {
     /// and suspension travel <= 0.127 m). `none` for no constraint.
     #[arg(long, value_delimiter = ',')]
     constraints: Vec<String>,
+    /// Robust design: also optimise each kind over more roads, aggregating each objective as the
+    /// worst case or the mean over the roads.
+    #[arg(long, value_enum)]
+    robust: Option<AggregateArg>,
+    /// Roads for robust design besides the main one (default: iso8608:C:1,iso8608:C:2,iso8608:C:3).
+    #[arg(long, value_delimiter = ',')]
+    robust_roads: Vec<String>,
     /// Which design of each front to simulate and report: knee, min-seat or min-roll.
     #[arg(long, value_enum)]
     pick: Option<Pick>,
@@ -96,6 +103,12 @@ pub struct RunArgs {
     /// Diagnostic problem: the evaluating process aborts on designs with x1 below this.
     #[arg(long, hide = true)]
     diagnostic_abort_below: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum AggregateArg {
+    Worst,
+    Mean,
 }
 
 impl RunArgs {
@@ -156,6 +169,15 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
     }
     if !args.constraints.is_empty() {
         c.objectives.constraints = parse_constraints(&args.constraints)?;
+    }
+    if let Some(a) = args.robust {
+        c.robust.aggregate = Some(match a {
+            AggregateArg::Worst => common::problems::Aggregate::Worst,
+            AggregateArg::Mean => common::problems::Aggregate::Mean,
+        });
+    }
+    if !args.robust_roads.is_empty() {
+        c.robust.roads = args.robust_roads.clone();
     }
     set(&mut c.output.dir, args.out.clone());
     set(&mut c.output.pick, args.pick);
