@@ -506,8 +506,8 @@ fn robust_section(config: &RunConfig, chosen: &[Chosen], robust: &[Chosen]) -> R
             let _ = writeln!(r, "{row}");
         }
         let mut row = format!("| {} | **worst of these** |", paper.kind);
-        for k in 0..names.len() {
-            let _ = write!(row, " **{:.4}** | **{:.4}** |", worst[0][k], worst[1][k]);
+        for (paper_worst, robust_worst) in worst[0].iter().zip(&worst[1]) {
+            let _ = write!(row, " **{paper_worst:.4}** | **{robust_worst:.4}** |");
         }
         let _ = writeln!(r, "{row}");
     }
