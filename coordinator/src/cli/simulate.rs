@@ -44,7 +44,8 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     if let Some(path) = &args.trace {
         crate::run::write_trace(path, &trace).with_context(|| format!("cannot write trace {}", path.display()))?;
     }
-    let report = report_json(&response, &[Metric::MAX_SEAT_ACC, Metric::MAX_ROLL], &ConstraintSpec::paper());
+    // The objectives and constraints of the config file (the paper's by default); every metric too.
+    let report = report_json(&response, &config.objectives.objectives, &config.objectives.constraints);
     println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(())
 }
