@@ -75,11 +75,14 @@ pub struct RandomRoad {
     pub harmonics: usize,
     /// The profile rises from flat over this distance at the start (no step at t = 0), m.
     pub fade_in_m: f64,
+    /// Length of the rough section, m; past it the road is flat again (after a fade-out as long
+    /// as the fade-in).
+    pub length_m: f64,
 }
 
 impl Default for RandomRoad {
     fn default() -> Self {
-        Self { class: 'C', seed: 1, band: [0.011, 2.83], harmonics: 400, fade_in_m: 5.0 }
+        Self { class: 'C', seed: 1, band: [0.011, 2.83], harmonics: 400, fade_in_m: 5.0, length_m: 1000.0 }
     }
 }
 
@@ -137,6 +140,9 @@ impl RandomRoad {
         if !(self.fade_in_m.is_finite() && self.fade_in_m >= 0.0) {
             return Err("road fade_in_m must be >= 0".into());
         }
+        if !(self.length_m.is_finite() && self.length_m >= 2.0 * self.fade_in_m) {
+            return Err(format!("road length_m must be at least twice fade_in_m, got {}", self.length_m));
+        }
         Ok(())
     }
 
@@ -176,12 +182,15 @@ impl<'a> RoadSampler<'a> {
         let mut z: f64 = bumps.iter().map(|b| b.height_at(x_m)).sum();
         if let Some(random) = &self.road.random
             && x_m > 0.0
+            && x_m < random.length_m
         {
             let tau = 2.0 * std::f64::consts::PI;
             let profile: f64 =
                 self.harmonics.iter().map(|h| h.amplitude * libm::cos(tau * h.n * x_m + h.phase[track])).sum();
-            let fade = if x_m < random.fade_in_m {
-                0.5 * (1.0 - libm::cos(std::f64::consts::PI * x_m / random.fade_in_m))
+            // (1 - cos) ramps at both ends: no step onto or off the rough section.
+            let edge = x_m.min(random.length_m - x_m);
+            let fade = if edge < random.fade_in_m {
+                0.5 * (1.0 - libm::cos(std::f64::consts::PI * edge / random.fade_in_m))
             } else {
                 1.0
             };
@@ -315,6 +324,9 @@ mod tests {
         // golden value: a change here changes every random-road run of every user
         let golden = sa.track_height(0, 50.0);
         assert!(golden.abs() < 0.1 && golden != 0.0, "{golden}");
+        // flat again past the rough section's length
+        assert_eq!(sa.track_height(0, 1000.0 + 1e-9), 0.0);
+        assert_eq!(sa.track_height(1, 5000.0), 0.0);
         assert!(RoadProfile::iso8608("iso8608:Z", 1).unwrap().is_err());
         assert!(RoadProfile::iso8608("iso8608:CD", 1).unwrap().is_err());
         assert!(RoadProfile::iso8608("R1", 1).is_none());

@@ -63,7 +63,7 @@ fn generated_roads_have_the_psd_of_their_class() {
     let dx = 0.05;
     for class in ['A', 'C', 'E', 'H'] {
         let road = RoadProfile {
-            random: Some(RandomRoad { harmonics: 1000, ..RandomRoad::of_class(class, 3) }),
+            random: Some(RandomRoad { harmonics: 1000, length_m: 1e4, ..RandomRoad::of_class(class, 3) }),
             ..Default::default()
         };
         let sampler = RoadSampler::new(&road);

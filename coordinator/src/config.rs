@@ -19,6 +19,9 @@ pub struct ScenarioFlags {
     /// Seed of an ISO 8608 road's random phases.
     #[arg(long)]
     pub road_seed: Option<u64>,
+    /// Length of an ISO 8608 road's rough section, m (flat after it).
+    #[arg(long, allow_hyphen_values = true)]
+    pub road_length: Option<f64>,
     /// Vehicle speed, m/s.
     #[arg(long, allow_hyphen_values = true)]
     pub speed: Option<f64>,
@@ -46,6 +49,9 @@ impl ScenarioFlags {
         }
         if let Some(seed) = self.road_seed {
             config.road.seed = seed;
+        }
+        if let Some(length) = self.road_length {
+            config.road.length_m = length;
         }
         if let Some(t) = self.t_end {
             config.simulation.t_end_s = t;
@@ -81,11 +87,13 @@ pub struct RoadConfig {
     pub speed_mps: f64,
     /// Seed of an ISO 8608 road's phases.
     pub seed: u64,
+    /// Length of an ISO 8608 road's rough section, m.
+    pub length_m: f64,
 }
 
 impl Default for RoadConfig {
     fn default() -> Self {
-        Self { name: "R1".into(), speed_mps: 20.0, seed: 1 }
+        Self { name: "R1".into(), speed_mps: 20.0, seed: 1, length_m: 1000.0 }
     }
 }
 
@@ -253,7 +261,12 @@ impl RunConfig {
     /// Any road by name, as `[road] name` is read.
     pub fn named_road(&self, name: &str) -> Result<RoadProfile> {
         if let Some(road) = RoadProfile::iso8608(name, self.road.seed) {
-            return road.map_err(anyhow::Error::msg);
+            let mut road = road.map_err(anyhow::Error::msg)?;
+            if let Some(random) = road.random.as_mut() {
+                random.length_m = self.road.length_m;
+            }
+            road.validate().map_err(anyhow::Error::msg)?;
+            return Ok(road);
         }
         load_road(name, &self.base_dir)
     }
