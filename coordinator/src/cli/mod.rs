@@ -19,7 +19,8 @@ pub struct Cli {
 enum Command {
     /// Simulate one design over a road and print its objectives, constraints and metrics as JSON.
     Simulate(simulate::SimulateArgs),
-    /// Optimise a problem with NSGA-II and write the front and history into --out.
+    /// Optimise with NSGA-II (by default the paper study: three suspensions) and write fronts,
+    /// histories, chosen designs, plots and report.md into --out.
     Run(Box<run::RunArgs>),
     /// Continue a run from its checkpoint directory.
     Resume(run::ResumeArgs),

@@ -211,7 +211,7 @@ fn parse_constraints(items: &[String]) -> Result<Vec<ConstraintSpec>> {
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    let config = effective_config(&args)?;
+    let mut config = effective_config(&args)?;
     if args.print_config {
         print!("{}", toml::to_string(&config)?);
         return Ok(());
@@ -224,6 +224,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         config.objectives.objectives.len()
     );
     crate::study::jobs(&config)?;
+    // Absolute paths, so that `coordinator resume` works from any directory.
+    config.output.dir = std::path::absolute(&config.output.dir)?;
+    if let Some(dir) = &config.output.checkpoint {
+        config.output.checkpoint = Some(std::path::absolute(dir)?);
+    }
     if run_study(&config, None, args.quiet)? {
         std::process::exit(130);
     }
