@@ -1,30 +1,50 @@
 //! Variation operators with bounds: simulated binary crossover (Deb & Agrawal 1995) and
 //! polynomial mutation (Deb & Goyal 1996), in the bounded forms of Deb's NSGA-II code and pymoo.
-//! Powers are computed portably ([`portable_pow`]) so that children are the same bits everywhere.
+//! Powers are computed portably ([`Power`]) so that children are the same bits everywhere.
 
 use super::random::RandomStream;
 
-/// x^y for x >= 0, the same bits on every platform: integer exponents (eta + 1 for the usual
-/// integer distribution indices) by repeated squaring, roots 1/2^k by square roots, others as
-/// exp(y ln x), all in plain IEEE or `libm` arithmetic. Far cheaper than a correctly rounded pow, which these operators do not need.
-fn portable_pow(x: f64, y: f64) -> f64 {
-    if y == y.trunc() && y.abs() <= 64.0 {
-        let (mut base, mut n, mut result) = (x, y.abs() as u32, 1.0);
-        while n > 0 {
-            if n & 1 == 1 {
-                result *= base;
-            }
-            base *= base;
-            n >>= 1;
+/// x^y for a fixed exponent y and x >= 0, the same bits on every platform: integer exponents
+/// (eta + 1 for the usual integer distribution indices) by repeated squaring, roots 1/2^k by
+/// square roots, others as exp(y ln x), all in plain IEEE or `libm` arithmetic. The exponent is
+/// classified once, when the operator starts, not at every power.
+#[derive(Clone, Copy, Debug)]
+enum Power {
+    Integer(i32),
+    Root2k(u32),
+    General(f64),
+}
+
+impl Power {
+    fn new(y: f64) -> Self {
+        if y == y.trunc() && y.abs() <= 64.0 {
+            return Power::Integer(y as i32);
         }
-        return if y < 0.0 { 1.0 / result } else { result };
+        let inverse = 1.0 / y;
+        if inverse == inverse.trunc() && (1.0..=64.0).contains(&inverse) && (inverse as u32).is_power_of_two() {
+            return Power::Root2k((inverse as u32).trailing_zeros());
+        }
+        Power::General(y)
     }
-    // Roots 1/2^k (eta + 1 = 16 for the default eta_c = 15) by k square roots, exact per step.
-    let inverse = 1.0 / y;
-    if inverse == inverse.trunc() && (1.0..=64.0).contains(&inverse) && (inverse as u32).is_power_of_two() {
-        return (0..(inverse as u32).trailing_zeros()).fold(x, |r, _| r.sqrt());
+
+    #[inline]
+    fn of(self, x: f64) -> f64 {
+        match self {
+            Power::Integer(e) => {
+                let (mut base, mut n, mut result) = (x, e.unsigned_abs(), 1.0);
+                while n > 0 {
+                    if n & 1 == 1 {
+                        result *= base;
+                    }
+                    base *= base;
+                    n >>= 1;
+                }
+                if e < 0 { 1.0 / result } else { result }
+            }
+            Power::Root2k(k) => (0..k).fold(x, |r, _| r.sqrt()),
+            Power::General(y) => libm::exp(y * libm::log(x)),
+        }
     }
-    libm::exp(y * libm::log(x))
 }
 
 /// Simulated binary crossover.
@@ -41,13 +61,13 @@ pub struct SimulatedBinaryCrossover {
 
 #[cfg(test)]
 mod tests {
-    use super::portable_pow;
+    use super::Power;
 
     #[test]
     fn portable_pow_agrees_with_pow() {
         for x in [0.0, 1e-300, 0.3, 0.999, 1.0, 1.7, 123.4] {
             for y in [16.0, 21.0, -16.0, 1.0 / 16.0, 1.0 / 21.0, 0.5, 2.5] {
-                let (ours, reference) = (portable_pow(x, y), x.powf(y));
+                let (ours, reference) = (Power::new(y).of(x), x.powf(y));
                 assert!(
                     ours == reference || (ours - reference).abs() <= 1e-14 * reference.abs(),
                     "{x}^{y}: {ours} vs {reference}"
@@ -70,6 +90,7 @@ impl SimulatedBinaryCrossover {
         if !rng.chance(self.probability) {
             return (c1, c2);
         }
+        let (spread, root) = (Power::new(-(self.eta + 1.0)), Power::new(1.0 / (self.eta + 1.0)));
         for (i, &(lo, hi)) in bounds.iter().enumerate() {
             if !rng.chance(self.variable_probability) {
                 continue;
@@ -82,12 +103,8 @@ impl SimulatedBinaryCrossover {
             let u = rng.unit();
             // The spread factor, shrunk near each bound so that children stay inside (Deb's bounded SBX).
             let beta_q = |beta: f64| {
-                let alpha = 2.0 - portable_pow(beta, -(self.eta + 1.0));
-                if u <= 1.0 / alpha {
-                    portable_pow(u * alpha, 1.0 / (self.eta + 1.0))
-                } else {
-                    portable_pow(1.0 / (2.0 - u * alpha), 1.0 / (self.eta + 1.0))
-                }
+                let alpha = 2.0 - spread.of(beta);
+                if u <= 1.0 / alpha { root.of(u * alpha) } else { root.of(1.0 / (2.0 - u * alpha)) }
             };
             let low = 0.5 * ((y1 + y2) - beta_q(1.0 + 2.0 * (y1 - lo) / delta) * delta);
             let high = 0.5 * ((y1 + y2) + beta_q(1.0 + 2.0 * (hi - y2) / delta) * delta);
@@ -126,7 +143,7 @@ impl PolynomialMutation {
             return;
         }
         let p = self.variable_probability.unwrap_or(1.0 / x.len() as f64);
-        let power = 1.0 / (self.eta + 1.0);
+        let (shape, root) = (Power::new(self.eta + 1.0), Power::new(1.0 / (self.eta + 1.0)));
         for (xi, &(lo, hi)) in x.iter_mut().zip(bounds) {
             if !rng.chance(p) || lo == hi {
                 continue;
@@ -135,11 +152,11 @@ impl PolynomialMutation {
             let (d1, d2) = ((*xi - lo) / span, (hi - *xi) / span);
             let u = rng.unit();
             let delta_q = if u <= 0.5 {
-                let v = 2.0 * u + (1.0 - 2.0 * u) * portable_pow(1.0 - d1, self.eta + 1.0);
-                portable_pow(v, power) - 1.0
+                let v = 2.0 * u + (1.0 - 2.0 * u) * shape.of(1.0 - d1);
+                root.of(v) - 1.0
             } else {
-                let v = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * portable_pow(1.0 - d2, self.eta + 1.0);
-                1.0 - portable_pow(v, power)
+                let v = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * shape.of(1.0 - d2);
+                1.0 - root.of(v)
             };
             *xi = (*xi + delta_q * span).clamp(lo, hi);
         }
