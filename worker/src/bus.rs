@@ -67,7 +67,10 @@ impl BusArgs {
             if self.connect.is_empty() {
                 "cannot open a Zenoh session".to_string()
             } else {
-                format!("cannot reach a Zenoh router at {}", self.connect.join(", "))
+                format!(
+                    "cannot reach a Zenoh router at {} (is it up, and do the credentials of --zenoh-config match?)",
+                    self.connect.join(", ")
+                )
             }
         })
     }

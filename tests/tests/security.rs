@@ -1,0 +1,59 @@
+//! User/password authentication on the bus: a worker with wrong credentials (or none) is refused
+//! by the router, keeps retrying with a clear log line, and the run is unaffected.
+
+use std::time::Duration;
+
+use end_to_end::*;
+
+const LONG: Duration = Duration::from_secs(120);
+
+#[test]
+fn a_worker_with_wrong_credentials_is_refused_and_the_run_is_unaffected() {
+    let dir = scratch("usrpwd");
+    let credentials = dir.join("credentials.txt");
+    std::fs::write(&credentials, "coordinator:c-secret\nworker:w-secret\n").unwrap();
+    let write = |name: &str, user: &str, password: &str, dictionary: bool| {
+        let dict =
+            if dictionary { format!(", dictionary_file: {:?}", credentials.to_str().unwrap()) } else { String::new() };
+        let path = dir.join(name);
+        std::fs::write(
+            &path,
+            format!("{{ transport: {{ auth: {{ usrpwd: {{ user: {user:?}, password: {password:?}{dict} }} }} }} }}"),
+        )
+        .unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let (router_cfg, coord_cfg) =
+        (write("router.json5", "router", "r-secret", true), write("coord.json5", "coordinator", "c-secret", false));
+    let (good_cfg, bad_cfg) =
+        (write("good.json5", "worker", "w-secret", false), write("bad.json5", "worker", "guess", false));
+    let port = free_port();
+    let ep = endpoint(port);
+    let router =
+        Proc::spawn("coordinator", &["router", "--listen", &ep, "--zenoh-config", &router_cfg], &dir, "router");
+    router.wait_for_log("router listening", LONG);
+    let bad = Proc::spawn("worker", &["--connect", &ep, "--zenoh-config", &bad_cfg, "--name", "bad"], &dir, "bad");
+    let anonymous = Proc::spawn("worker", &["--connect", &ep, "--name", "anonymous"], &dir, "anonymous");
+    let mut good = Proc::spawn(
+        "worker",
+        &["--connect", &ep, "--zenoh-config", &good_cfg, "--once", "--name", "good"],
+        &dir,
+        "good",
+    );
+    let out = dir.join("bus");
+    let args = ["run", "--problem", "bnh", "--pop", "16", "--generations", "10", "--seed", "8", "--connect", &ep];
+    let mut coord = Proc::spawn(
+        "coordinator",
+        &[&args[..], &["--zenoh-config", &coord_cfg, "--out", out.to_str().unwrap()]].concat(),
+        &dir,
+        "coordinator",
+    );
+    assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
+    assert_eq!(good.wait(LONG), Some(0));
+    for refused in [&bad, &anonymous] {
+        refused.wait_for_log_n("do the credentials of --zenoh-config match", 2, LONG);
+        assert!(!refused.log_text().contains("serving run"), "{} was let in", refused.name);
+    }
+    assert!(good.log_text().contains("serving run"));
+    assert_eq!(front_csv(&out), direct_front(&args[1..9], &dir.join("direct")));
+}
