@@ -26,6 +26,9 @@ struct Args {
     /// A name for this worker in logs (default: the host name).
     #[arg(long)]
     name: Option<String>,
+    /// Only check that the bus can be joined (exit 0) or not (exit 1): a health check.
+    #[arg(long)]
+    probe: bool,
 }
 
 /// Resolves on Ctrl-C or SIGTERM.
@@ -53,6 +56,18 @@ async fn main_async(args: Args) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    if args.probe {
+        return match args.bus.open_with(config).await {
+            Ok(session) => {
+                let _ = session.close().await;
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                error!("{e:#}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     let mut backoff = Duration::from_millis(500);
     let session = loop {
         match args.bus.open_with(config.clone()).await {
