@@ -57,3 +57,55 @@ fn a_worker_with_wrong_credentials_is_refused_and_the_run_is_unaffected() {
     assert!(good.log_text().contains("serving run"));
     assert_eq!(front_csv(&out), direct_front(&args[1..9], &dir.join("direct")));
 }
+
+#[test]
+fn tls_on_the_bus_with_a_local_ca_and_a_client_without_it_is_refused() {
+    let dir = scratch("tls");
+    let certs = dir.join("certs");
+    let status = std::process::Command::new("bash")
+        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/make-certs.sh"))
+        .arg(&certs)
+        .arg("localhost")
+        .status()
+        .expect("bash runs (openssl is needed to make the test certificates)");
+    assert!(status.success(), "make-certs.sh failed: is openssl installed?");
+    let write = |name: &str, body: String| {
+        let path = dir.join(name);
+        std::fs::write(&path, body).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let c = |f: &str| certs.join(f).to_str().unwrap().to_string();
+    let router_cfg = write(
+        "router.json5",
+        format!(
+            "{{ transport: {{ link: {{ tls: {{ listen_private_key: {:?}, listen_certificate: {:?} }} }} }} }}",
+            c("router.key"),
+            c("router.crt")
+        ),
+    );
+    let client_cfg = write(
+        "client.json5",
+        format!("{{ transport: {{ link: {{ tls: {{ root_ca_certificate: {:?} }} }} }} }}", c("ca.crt")),
+    );
+    let port = free_port();
+    let (listen, connect) = (format!("tls/127.0.0.1:{port}"), format!("tls/localhost:{port}"));
+    let router =
+        Proc::spawn("coordinator", &["router", "--listen", &listen, "--zenoh-config", &router_cfg], &dir, "router");
+    router.wait_for_log("router listening", LONG);
+    let untrusting = Proc::spawn("worker", &["--connect", &connect, "--name", "untrusting"], &dir, "untrusting");
+    let mut good =
+        Proc::spawn("worker", &["--connect", &connect, "--zenoh-config", &client_cfg, "--once"], &dir, "good");
+    let out = dir.join("bus");
+    let args = ["run", "--problem", "zdt2", "--pop", "16", "--generations", "10", "--seed", "3", "--connect", &connect];
+    let mut coord = Proc::spawn(
+        "coordinator",
+        &[&args[..], &["--zenoh-config", &client_cfg, "--out", out.to_str().unwrap()]].concat(),
+        &dir,
+        "coordinator",
+    );
+    assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
+    assert_eq!(good.wait(LONG), Some(0));
+    untrusting.wait_for_log_n("cannot reach a Zenoh router", 2, LONG);
+    assert!(!untrusting.log_text().contains("serving run"));
+    assert_eq!(front_csv(&out), direct_front(&args[1..9], &dir.join("direct")));
+}
