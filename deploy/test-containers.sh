@@ -102,3 +102,4 @@ if echo "$bad_log" | grep -q "serving run" || ! echo "$bad_log" | grep -q "crede
 fi
 docker logs "$secure-good" 2>&1 | grep -q "serving run" || { echo "the good worker did not serve"; exit 1; }
 echo "container security test passed: wrong credentials refused, the run unaffected"
+echo "container tests: 2 passed, 0 failed"
