@@ -7,6 +7,15 @@ use end_to_end::*;
 
 const LONG: Duration = Duration::from_secs(120);
 
+/// Runs `coordinator <args> --zenoh-config <cfg> --out DIR/bus` to the end; the output directory.
+fn secured_run(dir: &std::path::Path, args: &[&str], zenoh_config: &str) -> std::path::PathBuf {
+    let out = dir.join("bus");
+    let all = [args, &["--zenoh-config", zenoh_config, "--out", out.to_str().unwrap()]].concat();
+    let mut coord = Proc::spawn("coordinator", &all, dir, "coordinator");
+    assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
+    out
+}
+
 #[test]
 fn a_worker_with_wrong_credentials_is_refused_and_the_run_is_unaffected() {
     let dir = scratch("usrpwd");
@@ -40,15 +49,8 @@ fn a_worker_with_wrong_credentials_is_refused_and_the_run_is_unaffected() {
         &dir,
         "good",
     );
-    let out = dir.join("bus");
     let args = ["run", "--problem", "bnh", "--pop", "16", "--generations", "10", "--seed", "8", "--connect", &ep];
-    let mut coord = Proc::spawn(
-        "coordinator",
-        &[&args[..], &["--zenoh-config", &coord_cfg, "--out", out.to_str().unwrap()]].concat(),
-        &dir,
-        "coordinator",
-    );
-    assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
+    let out = secured_run(&dir, &args, &coord_cfg);
     assert_eq!(good.wait(LONG), Some(0));
     for refused in [&bad, &anonymous] {
         refused.wait_for_log_n("do the credentials of --zenoh-config match", 2, LONG);
@@ -95,15 +97,8 @@ fn tls_on_the_bus_with_a_local_ca_and_a_client_without_it_is_refused() {
     let untrusting = Proc::spawn("worker", &["--connect", &connect, "--name", "untrusting"], &dir, "untrusting");
     let mut good =
         Proc::spawn("worker", &["--connect", &connect, "--zenoh-config", &client_cfg, "--once"], &dir, "good");
-    let out = dir.join("bus");
     let args = ["run", "--problem", "zdt2", "--pop", "16", "--generations", "10", "--seed", "3", "--connect", &connect];
-    let mut coord = Proc::spawn(
-        "coordinator",
-        &[&args[..], &["--zenoh-config", &client_cfg, "--out", out.to_str().unwrap()]].concat(),
-        &dir,
-        "coordinator",
-    );
-    assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
+    let out = secured_run(&dir, &args, &client_cfg);
     assert_eq!(good.wait(LONG), Some(0));
     untrusting.wait_for_log_n("cannot reach a Zenoh router", 2, LONG);
     assert!(!untrusting.log_text().contains("serving run"));

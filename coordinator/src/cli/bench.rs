@@ -175,11 +175,7 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
         std::sync::Arc::new(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?);
     let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut router_config = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("{e}"));
-    set(&mut router_config, "mode", "\"router\"")?;
-    set(&mut router_config, "listen/endpoints", &format!("[\"{endpoint}\"]"))?;
-    set(&mut router_config, "scouting/multicast/enabled", "false")?;
+    let router_config = super::router::router_config(std::slice::from_ref(&endpoint), None)?;
     let router =
         runtime.block_on(async { zenoh::open(router_config).await }).map_err(|e| anyhow::anyhow!("router: {e}"))?;
     let bus = BusArgs { connect: vec![endpoint.clone()], ..BusArgs::default() };

@@ -13,8 +13,10 @@ pub struct RouterArgs {
     zenoh_config: Option<std::path::PathBuf>,
 }
 
-pub fn run(args: RouterArgs) -> Result<()> {
-    let mut config = match &args.zenoh_config {
+/// A router's configuration: the file's (if any), in router mode, listening on `listen`, without
+/// multicast scouting.
+pub fn router_config(listen: &[String], zenoh_config: Option<&std::path::Path>) -> Result<zenoh::Config> {
+    let mut config = match zenoh_config {
         Some(p) => zenoh::Config::from_file(p).map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", p.display()))?,
         None => zenoh::Config::default(),
     };
@@ -22,8 +24,13 @@ pub fn run(args: RouterArgs) -> Result<()> {
         c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))
     };
     set(&mut config, "mode", "\"router\"")?;
-    set(&mut config, "listen/endpoints", &serde_json::to_string(&args.listen)?)?;
+    set(&mut config, "listen/endpoints", &serde_json::to_string(listen)?)?;
     set(&mut config, "scouting/multicast/enabled", "false")?;
+    Ok(config)
+}
+
+pub fn run(args: RouterArgs) -> Result<()> {
+    let config = router_config(&args.listen, args.zenoh_config.as_deref())?;
     let runtime =
         tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("tokio runtime")?;
     runtime.block_on(async {
