@@ -187,14 +187,6 @@ impl ZenohEvaluator {
         })
     }
 
-    pub fn session(&self) -> &zenoh::Session {
-        &self.session
-    }
-
-    pub fn run_id(&self) -> &str {
-        &self.run
-    }
-
     pub fn counters(&self) -> BusCounters {
         self.counters.lock().expect("counters lock").clone()
     }
