@@ -396,8 +396,79 @@ pub enum ProblemSpec {
     Diagnostic(Diagnostic),
 }
 
+/// What a problem may cost a worker that builds it from the wire: a coordinator of this version
+/// never announces more, and a worker refuses a run that asks for more.
+pub mod budget {
+    /// Time steps of one road's simulation.
+    pub const MAX_STEPS: f64 = 2e6;
+    /// Roads a design is scored on (its own and the robust ones).
+    pub const MAX_ROADS: usize = 16;
+    /// Time steps summed over the roads.
+    pub const MAX_TOTAL_STEPS: f64 = 4e6;
+    /// Bumps per track.
+    pub const MAX_BUMPS: usize = 1000;
+    /// Harmonic samples of a random road (harmonics times half-steps).
+    pub const MAX_HARMONIC_SAMPLES: f64 = 2e10;
+    /// Objectives, and constraints, of the suspension problem.
+    pub const MAX_OBJECTIVES: usize = 32;
+    /// Variables of the diagnostic problem, and its CPU time per evaluation, microseconds.
+    pub const MAX_DIAGNOSTIC_VARS: usize = 10_000;
+    pub const MAX_DIAGNOSTIC_BUSY_US: f64 = 1e6;
+}
+
 impl ProblemSpec {
+    /// Refuses a problem whose cost is beyond [`budget`], naming the limit.
+    pub fn check_budget(&self) -> Result<(), String> {
+        match self {
+            ProblemSpec::Benchmark(_) => Ok(()),
+            ProblemSpec::Diagnostic(d) => {
+                if d.n_vars > budget::MAX_DIAGNOSTIC_VARS {
+                    return Err(format!("{} diagnostic variables is over {}", d.n_vars, budget::MAX_DIAGNOSTIC_VARS));
+                }
+                if !(d.busy_us.is_finite() && (0.0..=budget::MAX_DIAGNOSTIC_BUSY_US).contains(&d.busy_us)) {
+                    return Err(format!("diagnostic busy time {} us is not within 0..=1e6", d.busy_us));
+                }
+                Ok(())
+            }
+            ProblemSpec::Suspension(spec) => {
+                let sim = &spec.scenario.sim;
+                let steps = sim.t_end_s / sim.dt_s;
+                if !(steps.is_finite() && steps <= budget::MAX_STEPS) {
+                    return Err(format!("t_end / dt = {steps} steps is over {}", budget::MAX_STEPS));
+                }
+                let roads: Vec<&crate::road::RoadProfile> = std::iter::once(&spec.scenario.road)
+                    .chain(spec.robust.iter().flat_map(|r| r.roads.iter()))
+                    .collect();
+                if roads.len() > budget::MAX_ROADS {
+                    return Err(format!("{} roads is over {}", roads.len(), budget::MAX_ROADS));
+                }
+                if steps * roads.len() as f64 > budget::MAX_TOTAL_STEPS {
+                    return Err(format!(
+                        "{} steps over all roads is over {}",
+                        steps * roads.len() as f64,
+                        budget::MAX_TOTAL_STEPS
+                    ));
+                }
+                for road in roads {
+                    if road.left.len().max(road.right.len()) > budget::MAX_BUMPS {
+                        return Err(format!("a road with more than {} bumps per track", budget::MAX_BUMPS));
+                    }
+                    if let Some(r) = &road.random
+                        && r.harmonics as f64 * 2.0 * steps > budget::MAX_HARMONIC_SAMPLES
+                    {
+                        return Err(format!("{} harmonics over {steps} steps is too costly to sample", r.harmonics));
+                    }
+                }
+                if spec.objectives.len() > budget::MAX_OBJECTIVES || spec.constraints.len() > budget::MAX_OBJECTIVES {
+                    return Err(format!("more than {} objectives or constraints", budget::MAX_OBJECTIVES));
+                }
+                Ok(())
+            }
+        }
+    }
+
     pub fn build(&self) -> Result<Box<dyn Problem>, String> {
+        self.check_budget()?;
         match self {
             ProblemSpec::Benchmark(name) => Benchmark::from_name(name)
                 .map(|b| Box::new(b) as Box<dyn Problem>)

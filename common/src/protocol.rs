@@ -12,10 +12,29 @@ use crate::problems::{Evaluation, ProblemSpec};
 
 /// Marks our messages ("SUSP"); bytes that do not start with it are not ours.
 pub const MAGIC: u32 = 0x5355_5350;
-/// Bumped on any incompatible change of a message.
-pub const PROTOCOL_VERSION: u32 = 1;
-/// No message is decoded from more bytes than this.
-pub const MAX_MESSAGE_BYTES: usize = 4 << 20;
+/// Bumped on any incompatible change of a message (2: random 128-bit lease ids, bounded fields).
+pub const PROTOCOL_VERSION: u32 = 2;
+/// No message is decoded from more bytes than this; Zenoh's own receive limit is set just above
+/// it on both ends ([`ZENOH_MAX_MESSAGE_BYTES`]), so larger messages are dropped before they are
+/// reassembled.
+pub const MAX_MESSAGE_BYTES: usize = 256 << 10;
+/// Zenoh's reassembly limit (`transport/link/rx/max_message_size`): the protocol's limit plus room
+/// for Zenoh's own framing (key expression, attachments).
+pub const ZENOH_MAX_MESSAGE_BYTES: usize = MAX_MESSAGE_BYTES + (16 << 10);
+
+/// Bounds on what one message may carry. Anything beyond them is refused, never trusted.
+pub mod limits {
+    /// Longest worker name, bytes (names are `[A-Za-z0-9._-]`).
+    pub const MAX_NAME_BYTES: usize = 64;
+    /// Most candidates in one lease.
+    pub const MAX_LEASE_ITEMS: usize = 1024;
+    /// Longest failure reason a worker may report, bytes (longer ones are cut).
+    pub const MAX_REASON_BYTES: usize = 200;
+    /// Most evaluation threads a worker may claim.
+    pub const MAX_THREADS: u32 = 1024;
+    /// Longest per-candidate time a worker may claim, s (longer claims are clamped).
+    pub const MAX_SECONDS_PER_CANDIDATE: f64 = 600.0;
+}
 
 /// The key space: one namespace per run, so runs sharing a router never mix.
 pub mod keys {
@@ -75,6 +94,46 @@ pub fn valid_run_id(run: &str) -> bool {
     run.len() == 32 && run.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
 }
 
+/// A worker name: 1 to 64 bytes of `[A-Za-z0-9._-]`, so it is safe in a key expression and a log.
+pub fn valid_worker_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= limits::MAX_NAME_BYTES
+        && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_' || b == b'.')
+}
+
+/// Text from the wire made safe for a log line: at most `max_chars` characters, control and
+/// non-ASCII characters escaped, and the original length named when it was cut.
+pub fn printable(text: &str, max_chars: usize) -> String {
+    let mut out: String = text.chars().take(max_chars).flat_map(char::escape_default).collect();
+    if text.chars().nth(max_chars).is_some() {
+        out.push_str(&format!("... ({} bytes)", text.len()));
+    }
+    out
+}
+
+/// A failure reason cut to [`limits::MAX_REASON_BYTES`] at a character boundary.
+pub fn bounded_reason(mut reason: String) -> String {
+    if reason.len() > limits::MAX_REASON_BYTES {
+        let mut end = limits::MAX_REASON_BYTES;
+        while !reason.is_char_boundary(end) {
+            end -= 1;
+        }
+        reason.truncate(end);
+    }
+    reason
+}
+
+/// A lease's id: 128 random bits, so that results can only be handed in by the worker the lease
+/// was sent to (nobody else has seen the id).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct LeaseId(pub u128);
+
+impl std::fmt::Display for LeaseId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:032x}", self.0)
+    }
+}
+
 /// One candidate to evaluate.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WorkItem {
@@ -94,7 +153,7 @@ pub struct ResultItem {
 /// The results of one lease.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ResultBatch {
-    pub lease: u64,
+    pub lease: LeaseId,
     pub items: Vec<ResultItem>,
 }
 
@@ -103,11 +162,12 @@ pub struct ResultBatch {
 pub struct PullRequest {
     /// The worker incarnation's id (as in its liveliness token).
     pub worker: String,
-    /// Evaluation threads the worker has.
+    /// Evaluation threads the worker has (a claim: clamped to 1..=[`limits::MAX_THREADS`]).
     pub threads: u32,
     /// Digest of the problem the worker evaluates (from the run's meta).
     pub problem_digest: u64,
-    /// Wall time per candidate per thread the worker measured, s (0 before it has measured).
+    /// Wall time per candidate per thread the worker measured, s (0 before it has measured). A
+    /// claim: it only sizes a worker's first leases; deadlines come from the coordinator's clock.
     pub seconds_per_candidate: f64,
     pub results: Option<ResultBatch>,
 }
@@ -115,23 +175,23 @@ pub struct PullRequest {
 /// Work for a worker.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LeaseReply {
-    /// The lease whose results the request carried, now recorded: the worker may forget them.
-    pub acked: Option<u64>,
-    pub lease: u64,
+    /// The lease whose results the request carried, now handled: the worker may forget them.
+    pub acked: Option<LeaseId>,
+    pub lease: LeaseId,
     pub items: Vec<WorkItem>,
 }
 
 /// Nothing to do now; ask again.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WaitReply {
-    pub acked: Option<u64>,
+    pub acked: Option<LeaseId>,
     pub retry_after_ms: u32,
 }
 
 /// The run is over.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DoneReply {
-    pub acked: Option<u64>,
+    pub acked: Option<LeaseId>,
 }
 
 /// What a run is: its problem, for workers to build.
@@ -240,7 +300,7 @@ mod tests {
                 problem_digest: 42,
                 seconds_per_candidate: 1e-4,
                 results: Some(ResultBatch {
-                    lease: 7,
+                    lease: LeaseId(7 << 100 | 3),
                     items: vec![
                         ResultItem {
                             generation: 3,
@@ -255,12 +315,12 @@ mod tests {
                 }),
             }),
             Message::Lease(LeaseReply {
-                acked: Some(7),
-                lease: 8,
+                acked: Some(LeaseId(7 << 100 | 3)),
+                lease: LeaseId(u128::MAX),
                 items: vec![WorkItem { generation: 3, index: 4, x: vec![0.1, 1e300] }],
             }),
             Message::Wait(WaitReply { acked: None, retry_after_ms: 50 }),
-            Message::Done(DoneReply { acked: Some(1) }),
+            Message::Done(DoneReply { acked: Some(LeaseId(1)) }),
             Message::Meta(RunMeta {
                 run: "0123456789abcdef0123456789abcdef".into(),
                 problem: ProblemSpec::Benchmark("zdt1".into()),
@@ -284,7 +344,7 @@ mod tests {
         let other_version = bincode::serde::encode_to_vec((MAGIC, 99u32, &samples()[2]), config()).unwrap();
         let err = decode(&other_version).unwrap_err();
         assert_eq!(err.kind(), "version");
-        assert!(err.to_string().contains("version 99") && err.to_string().contains("version 1"));
+        assert!(err.to_string().contains("version 99") && err.to_string().contains("version 2"));
         for m in samples() {
             let bytes = encode(&m);
             for cut in [bytes.len() - 1, bytes.len() / 2, 6.min(bytes.len() - 1)] {
@@ -322,5 +382,20 @@ mod tests {
         assert_eq!(keys::run_of_coordinator("suspension-opt/not-a-run/coordinator"), None);
         assert_eq!(keys::worker_of(&keys::worker(run, "h-1-2")), Some("h-1-2"));
         assert!(!valid_run_id("0123"));
+    }
+
+    #[test]
+    fn names_and_reasons_from_the_wire_are_bounded() {
+        assert!(valid_worker_name("host-1.a_b-00ff"));
+        for bad in ["", "a/b", "a*", "with space", "caf\u{e9}", &"x".repeat(65)] {
+            assert!(!valid_worker_name(bad), "{bad:?}");
+        }
+        assert_eq!(printable("ok\n\u{1b}[31m", 40), "ok\\n\\u{1b}[31m");
+        let long = "y".repeat(1 << 20);
+        let shown = printable(&long, 64);
+        assert!(shown.len() < 100 && shown.ends_with("(1048576 bytes)"), "{shown}");
+        let reason = bounded_reason("\u{e9}".repeat(500));
+        assert!(reason.len() <= limits::MAX_REASON_BYTES && reason.chars().all(|c| c == '\u{e9}'));
+        assert_eq!(LeaseId(255).to_string(), format!("{}ff", "0".repeat(30)));
     }
 }

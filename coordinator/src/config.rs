@@ -172,6 +172,11 @@ pub struct TransportConfig {
     pub threads: usize,
     /// Shortest lease deadline, ms.
     pub lease_floor_ms: u64,
+    /// A generation without a result for this long has its leases re-queued (the watchdog);
+    /// absent: ten times the last generation's duration, at least 30 s.
+    pub stall_timeout_s: Option<f64>,
+    /// Workers the coordinator tracks at once; more tokens are ignored (and counted).
+    pub max_workers: usize,
 }
 
 impl Default for TransportConfig {
@@ -184,6 +189,8 @@ impl Default for TransportConfig {
             direct: false,
             threads: 0,
             lease_floor_ms: 2000,
+            stall_timeout_s: None,
+            max_workers: 16_384,
         }
     }
 }

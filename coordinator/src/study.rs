@@ -18,7 +18,7 @@ use common::model::N_STATE;
 use common::problems::{Benchmark, ProblemSpec, SuspensionSpec};
 use common::simulate::{Trace, channel, simulate_traced};
 
-use crate::bus::{BusSettings, ZenohEvaluator, new_run_id};
+use crate::bus::{DispatchSettings, ProblemShape, ZenohEvaluator, new_run_id};
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::{Pick, RunConfig};
 use crate::evaluator::{Evaluator, InProcessEvaluator};
@@ -94,7 +94,7 @@ pub fn jobs(config: &RunConfig) -> Result<Vec<Job>> {
 
 /// The evaluator the configuration asks for: direct threads, or the bus (in-process worker
 /// when neither `connect` nor `listen` is given).
-fn make_evaluator(config: &RunConfig, spec: &ProblemSpec, n_vars: usize) -> Result<Box<dyn Evaluator>> {
+fn make_evaluator(config: &RunConfig, spec: &ProblemSpec, shape: ProblemShape) -> Result<Box<dyn Evaluator>> {
     let t = &config.transport;
     if t.direct {
         return Ok(Box::new(InProcessEvaluator::new(t.threads)));
@@ -108,16 +108,24 @@ fn make_evaluator(config: &RunConfig, spec: &ProblemSpec, n_vars: usize) -> Resu
     let runtime = Arc::new(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?);
     let session = runtime.block_on(bus.open())?;
     let run = new_run_id();
-    let settings = BusSettings {
+    let settings = DispatchSettings {
         lease_floor: std::time::Duration::from_millis(t.lease_floor_ms),
+        stall_timeout: t.stall_timeout_s.map(std::time::Duration::from_secs_f64),
+        max_workers: t.max_workers,
         client_of_router: !t.connect.is_empty(),
-        ..BusSettings::default()
+        ..DispatchSettings::default()
     };
     let evaluator =
-        ZenohEvaluator::start(runtime.clone(), session.clone(), run.clone(), spec.clone(), n_vars, settings)?;
+        ZenohEvaluator::start(runtime.clone(), session.clone(), run.clone(), spec.clone(), shape, settings)?;
     if bus.is_local() {
         // The in-process mode: a worker loop on the same session, the same code path as a remote one.
-        let options = worker::WorkerOptions { threads: t.threads, once: true, run: Some(run), ..Default::default() };
+        let options = worker::WorkerOptions {
+            threads: t.threads,
+            once: true,
+            run: Some(run),
+            allow_aborting_problems: true,
+            ..Default::default()
+        };
         runtime.spawn(async move {
             if let Err(e) = worker::serve(session, options, std::future::pending::<()>()).await {
                 tracing::error!("in-process worker: {e:#}");
@@ -219,7 +227,12 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool) ->
             Some(s) => s,
             None => RunState::new(problem.as_ref(), config.optimizer.clone())?,
         };
-        let mut evaluator = make_evaluator(config, &job.spec, problem.variable_names().len())?;
+        let shape = ProblemShape {
+            n_vars: problem.variable_names().len(),
+            n_objectives: problem.objective_names().len(),
+            n_constraints: problem.constraint_names().len(),
+        };
+        let mut evaluator = make_evaluator(config, &job.spec, shape)?;
         let label = job.kind.map_or(problem.id(), |k| if job.robust { format!("{k} robust") } else { k.to_string() });
         if !quiet {
             eprintln!(

@@ -177,10 +177,10 @@ async fn rogue_requests(port: u16, run: &str) -> Vec<String> {
         seconds_per_candidate: 0.0,
         results: None,
     }));
-    // The same request as another protocol version would write it: version field 2.
+    // The same request as another protocol version would write it: version field 3.
     let mut other_version = pull.clone();
     assert_eq!(other_version[5], protocol::PROTOCOL_VERSION as u8);
-    other_version[5] = 2;
+    other_version[5] = 3;
     let payloads: Vec<Vec<u8>> = vec![
         b"random bytes that are not a message".to_vec(),
         pull[..pull.len() / 2].to_vec(),
@@ -227,7 +227,7 @@ fn bad_messages_and_other_versions_are_refused_and_the_run_is_unaffected() {
         tokio::time::timeout(Duration::from_secs(60), rogue_requests(port, &run)).await.expect("rogue client in time")
     });
     let joined = answers.join("\n");
-    assert!(joined.contains("refused: this worker speaks protocol version 2, the coordinator version 1"), "{joined}");
+    assert!(joined.contains("refused: this worker speaks protocol version 3, the coordinator version 2"), "{joined}");
     assert!(joined.contains("refused: the worker's problem differs"), "{joined}");
     assert!(joined.contains("bad request"), "{joined}");
     // A real worker then serves the run to its end, unaffected.
@@ -295,7 +295,8 @@ fn a_candidate_that_kills_its_workers_is_marked_failed_and_the_run_goes_on() {
     .map(|s| s.to_string())
     .collect();
     let mut coord = coordinator(port, &args, &dir.join("bus"), &dir, "coordinator", &[]);
-    let mut slots: Vec<Proc> = (0..3).map(|i| worker(port, &dir, &format!("w{i}-0"), &[])).collect();
+    let aborting = ["--allow-aborting-problems"];
+    let mut slots: Vec<Proc> = (0..3).map(|i| worker(port, &dir, &format!("w{i}-0"), &aborting)).collect();
     let mut restarts = 0;
     let deadline = std::time::Instant::now() + LONG;
     while coord.is_running() {
@@ -303,7 +304,7 @@ fn a_candidate_that_kills_its_workers_is_marked_failed_and_the_run_goes_on() {
         for (i, slot) in slots.iter_mut().enumerate() {
             if !slot.is_running() {
                 restarts += 1;
-                *slot = worker(port, &dir, &format!("w{i}-{restarts}"), &[]);
+                *slot = worker(port, &dir, &format!("w{i}-{restarts}"), &aborting);
             }
         }
         std::thread::sleep(Duration::from_millis(20));

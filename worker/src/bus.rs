@@ -53,6 +53,8 @@ impl BusArgs {
         if !self.scout {
             set(&mut config, "scouting/multicast/enabled", "false".into())?;
         }
+        // Messages over the protocol's limit are dropped by Zenoh before they are reassembled.
+        set(&mut config, "transport/link/rx/max_message_size", common::protocol::ZENOH_MAX_MESSAGE_BYTES.to_string())?;
         Ok(config)
     }
 

@@ -16,12 +16,14 @@ use std::pin::Pin;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, bail};
+use std::collections::HashMap;
+
+use anyhow::Result;
 use tracing::{info, warn};
 use zenoh::query::ConsolidationMode;
 
-use common::problems::Problem;
-use common::protocol::{self, Message, PullRequest, ResultBatch, ResultItem, WorkItem, keys};
+use common::problems::{Problem, ProblemSpec};
+use common::protocol::{self, Message, PullRequest, ResultBatch, ResultItem, WorkItem, keys, limits};
 
 /// How a worker serves.
 #[derive(Clone, Debug)]
@@ -36,11 +38,21 @@ pub struct WorkerOptions {
     pub pull_timeout: Duration,
     /// A name for this worker in logs and tokens (default: host and process id).
     pub name: Option<String>,
+    /// Serve diagnostic problems that abort the evaluating process on chosen designs (for testing
+    /// deployments; a run from the bus could otherwise make every worker abort).
+    pub allow_aborting_problems: bool,
 }
 
 impl Default for WorkerOptions {
     fn default() -> Self {
-        Self { threads: 0, once: false, run: None, pull_timeout: Duration::from_secs(10), name: None }
+        Self {
+            threads: 0,
+            once: false,
+            run: None,
+            pull_timeout: Duration::from_secs(10),
+            name: None,
+            allow_aborting_problems: false,
+        }
     }
 }
 
@@ -53,21 +65,90 @@ pub enum ServeEnd {
     RunEnded,
 }
 
-/// The coordinator refused this worker for good (for example another protocol version).
+/// A run this worker cannot serve: another protocol version, a problem it cannot or may not
+/// build, a lease out of bounds, or the coordinator refused it. With `--run` or `--once` this
+/// ends the worker (exit status 2); otherwise the run is skipped and others are served.
 #[derive(Debug, thiserror::Error)]
-#[error("refused by the coordinator of run {run}: {reason}")]
+#[error("cannot serve run {run}: {reason}")]
 pub struct Refused {
     pub run: String,
     pub reason: String,
 }
 
-/// A coordinator that speaks another protocol version: this worker cannot serve it.
-fn version_refusal(run: &str, got: u32) -> anyhow::Error {
-    Refused {
-        run: run.into(),
-        reason: format!("the coordinator speaks protocol version {got}, this worker {}", protocol::PROTOCOL_VERSION),
+/// How serving one run ended badly.
+enum RunError {
+    /// This run cannot be served; others may.
+    Refused(String),
+    /// The session failed.
+    Fatal(anyhow::Error),
+}
+
+impl From<anyhow::Error> for RunError {
+    fn from(e: anyhow::Error) -> Self {
+        RunError::Fatal(e)
     }
-    .into()
+}
+
+fn version_refusal(got: u32) -> RunError {
+    RunError::Refused(format!(
+        "the coordinator speaks protocol version {got}, this worker {}",
+        protocol::PROTOCOL_VERSION
+    ))
+}
+
+/// Runs this worker will not (or not yet) join again, each set bounded: finished runs and
+/// refused runs for good, runs without an answer for a while.
+#[derive(Default)]
+struct RunMemory {
+    finished: BoundedSet,
+    refused: BoundedSet,
+    absent: HashMap<String, Instant>,
+}
+
+/// Retry a run that gave no meta (a coordinator starting, or a token nobody serves) after this.
+const ABSENT_RETRY: Duration = Duration::from_secs(10);
+/// Runs remembered per set.
+const REMEMBERED_RUNS: usize = 1024;
+
+impl RunMemory {
+    fn excludes(&self, run: &str) -> bool {
+        self.finished.contains(run)
+            || self.refused.contains(run)
+            || self.absent.get(run).is_some_and(|t| t.elapsed() < ABSENT_RETRY)
+    }
+
+    fn absent(&mut self, run: &str) {
+        if self.absent.len() >= REMEMBERED_RUNS {
+            self.absent.retain(|_, t| t.elapsed() < ABSENT_RETRY);
+        }
+        if self.absent.len() < REMEMBERED_RUNS {
+            self.absent.insert(run.to_string(), Instant::now());
+        }
+    }
+}
+
+/// A set that forgets its oldest entries beyond [`REMEMBERED_RUNS`].
+#[derive(Default)]
+struct BoundedSet {
+    members: std::collections::HashSet<String>,
+    order: std::collections::VecDeque<String>,
+}
+
+impl BoundedSet {
+    fn insert(&mut self, run: &str) {
+        if self.members.insert(run.to_string()) {
+            self.order.push_back(run.to_string());
+            while self.order.len() > REMEMBERED_RUNS {
+                if let Some(old) = self.order.pop_front() {
+                    self.members.remove(&old);
+                }
+            }
+        }
+    }
+
+    fn contains(&self, run: &str) -> bool {
+        self.members.contains(run)
+    }
 }
 
 type Shutdown<'a> = Pin<&'a mut (dyn Future<Output = ()> + Send)>;
@@ -80,8 +161,12 @@ fn worker_id(name: Option<&str>) -> String {
         .filter(|h| !h.is_empty())
         .unwrap_or_else(|| "worker".into());
     let base = name.map(str::to_string).unwrap_or(host);
-    let clean: String =
-        base.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+    // [A-Za-z0-9._-], at most 40 characters: with the suffix, a valid name of at most 64 bytes.
+    let clean: String = base
+        .chars()
+        .take(40)
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' })
+        .collect();
     let random = std::collections::hash_map::RandomState::new();
     let bits = std::hash::BuildHasher::hash_one(&random, Instant::now());
     format!("{clean}-{}-{:08x}", std::process::id(), bits as u32)
@@ -104,11 +189,11 @@ pub async fn serve(
     let mut carry: Option<(String, ResultBatch)> = None;
     let mut last_wait_log: Option<Instant> = None;
     // A finished run's coordinator stays on the bus a moment to tell everyone; do not rejoin it.
-    let mut finished: std::collections::HashSet<String> = std::collections::HashSet::new();
+    let mut memory = RunMemory::default();
     loop {
         let run = tokio::select! {
             _ = shutdown.as_mut() => return Ok(ServeEnd::Shutdown),
-            run = find_run(&session, options.run.as_deref(), &finished) => run,
+            run = find_run(&session, options.run.as_deref(), &memory) => run,
         };
         let Some(run) = run else {
             if last_wait_log.is_none_or(|t| t.elapsed() > Duration::from_secs(30)) {
@@ -122,29 +207,34 @@ pub async fn serve(
         };
         last_wait_log = None;
         let kept = carry.take().filter(|(r, _)| *r == run).map(|(_, batch)| batch);
-        match serve_run(&session, &run, &wid, threads, &options, kept, shutdown.as_mut()).await? {
-            RunEnd::Finished => {
+        match serve_run(&session, &run, &wid, threads, &options, kept, shutdown.as_mut()).await {
+            Ok(RunEnd::Finished) => {
                 info!(run = %run, "run finished");
-                finished.insert(run);
+                memory.finished.insert(&run);
                 if options.once {
                     return Ok(ServeEnd::RunEnded);
                 }
             }
-            RunEnd::Shutdown => return Ok(ServeEnd::Shutdown),
-            RunEnd::Lost(unsent) => {
+            Ok(RunEnd::Shutdown) => return Ok(ServeEnd::Shutdown),
+            Ok(RunEnd::NoMeta) => memory.absent(&run),
+            Ok(RunEnd::Lost(unsent)) => {
                 warn!(run = %run, "lost the coordinator; looking for a run again");
                 carry = unsent.map(|b| (run, b));
             }
+            Err(RunError::Refused(reason)) => {
+                if options.run.is_some() || options.once {
+                    return Err(Refused { run, reason }.into());
+                }
+                warn!(run = %run, "skipping this run: {reason}");
+                memory.refused.insert(&run);
+            }
+            Err(RunError::Fatal(e)) => return Err(e),
         }
     }
 }
 
 /// A random active run (or the requested one, once it is active).
-async fn find_run(
-    session: &zenoh::Session,
-    wanted: Option<&str>,
-    finished: &std::collections::HashSet<String>,
-) -> Option<String> {
+async fn find_run(session: &zenoh::Session, wanted: Option<&str>, memory: &RunMemory) -> Option<String> {
     let replies = session.liveliness().get(keys::all_coordinators()).timeout(Duration::from_secs(2)).await.ok()?;
     let mut runs = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
@@ -156,7 +246,7 @@ async fn find_run(
     }
     runs.sort();
     runs.dedup();
-    runs.retain(|r| !finished.contains(r));
+    runs.retain(|r| !memory.excludes(r));
     match wanted {
         Some(w) => runs.into_iter().find(|r| r == w),
         // A random pick spreads workers over concurrent runs.
@@ -172,12 +262,21 @@ async fn find_run(
 enum RunEnd {
     Finished,
     Shutdown,
+    /// Nobody answered for the run's problem.
+    NoMeta,
     /// The coordinator went away; the results not yet delivered, if any.
     Lost(Option<ResultBatch>),
 }
 
-/// Fetches the run's problem.
-async fn fetch_meta(session: &zenoh::Session, run: &str) -> Result<Option<(Arc<dyn Problem>, u64)>> {
+/// A run's problem, built and checked.
+struct Served {
+    problem: Arc<dyn Problem>,
+    digest: u64,
+    bounds: Vec<(f64, f64)>,
+}
+
+/// Fetches the run's problem and builds it, refusing one it cannot or may not serve.
+async fn fetch_meta(session: &zenoh::Session, run: &str, options: &WorkerOptions) -> Result<Option<Served>, RunError> {
     let replies = session
         .get(keys::meta(run))
         .consolidation(ConsolidationMode::None)
@@ -188,24 +287,59 @@ async fn fetch_meta(session: &zenoh::Session, run: &str) -> Result<Option<(Arc<d
         match reply.result() {
             Ok(sample) => match protocol::decode(&bus::payload_bytes(sample.payload())) {
                 Ok(Message::Meta(meta)) => {
+                    if meta.run != run {
+                        return Err(RunError::Refused("its meta names another run".into()));
+                    }
                     if meta.problem_digest != protocol::problem_digest(&meta.problem) {
-                        bail!("run {run}: the problem's digest does not match its content");
+                        return Err(RunError::Refused("the problem's digest does not match its content".into()));
+                    }
+                    if let ProblemSpec::Diagnostic(d) = &meta.problem
+                        && d.abort_below.is_some()
+                        && !options.allow_aborting_problems
+                    {
+                        return Err(RunError::Refused(
+                            "its problem aborts the evaluating process, and this worker was not started with --allow-aborting-problems".into(),
+                        ));
                     }
                     let spec = meta.problem.clone();
-                    let problem = tokio::task::spawn_blocking(move || spec.build()).await?;
-                    let problem = problem.map_err(|e| anyhow::anyhow!("run {run}: cannot build its problem: {e}"))?;
-                    return Ok(Some((Arc::from(problem), meta.problem_digest)));
+                    let problem = tokio::task::spawn_blocking(move || spec.build())
+                        .await
+                        .map_err(|e| RunError::Fatal(e.into()))?
+                        .map_err(|e| RunError::Refused(format!("cannot build its problem: {e}")))?;
+                    let bounds = problem.bounds();
+                    return Ok(Some(Served { problem: Arc::from(problem), digest: meta.problem_digest, bounds }));
                 }
                 Ok(other) => warn!(run = %run, kind = other.kind(), "unexpected reply to a meta request"),
-                Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(run, got)),
+                Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(got)),
                 Err(e) => warn!(run = %run, "bad meta reply: {e}"),
             },
-            Err(e) => {
-                warn!(run = %run, "meta request failed: {}", String::from_utf8_lossy(&bus::payload_bytes(e.payload())))
-            }
+            Err(e) => warn!(
+                run = %run,
+                "meta request failed: {}",
+                protocol::printable(&String::from_utf8_lossy(&bus::payload_bytes(e.payload())), 200)
+            ),
         }
     }
     Ok(None)
+}
+
+/// A lease must fit the problem: 1 to [`limits::MAX_LEASE_ITEMS`] candidates of the right length,
+/// every variable finite and within its bounds.
+fn check_lease(items: &[WorkItem], bounds: &[(f64, f64)]) -> Result<(), String> {
+    if items.is_empty() || items.len() > limits::MAX_LEASE_ITEMS {
+        return Err(format!("a lease of {} candidates (1 to {} expected)", items.len(), limits::MAX_LEASE_ITEMS));
+    }
+    for item in items {
+        if item.x.len() != bounds.len() {
+            return Err(format!("a candidate of {} variables, the problem has {}", item.x.len(), bounds.len()));
+        }
+        for (i, (&v, &(lo, hi))) in item.x.iter().zip(bounds).enumerate() {
+            if !(v.is_finite() && lo <= v && v <= hi) {
+                return Err(format!("variable {i} of a candidate is {v}, outside [{lo}, {hi}]"));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Evaluates a lease on `threads` threads, results in lease order.
@@ -240,7 +374,11 @@ async fn evaluate(problem: &Arc<dyn Problem>, items: Vec<WorkItem>, threads: usi
         items
             .iter()
             .zip(evaluations)
-            .map(|(w, evaluation)| ResultItem { generation: w.generation, index: w.index, evaluation })
+            .map(|(w, evaluation)| ResultItem {
+                generation: w.generation,
+                index: w.index,
+                evaluation: evaluation.map_err(protocol::bounded_reason),
+            })
             .collect()
     })
     .await
@@ -270,12 +408,15 @@ async fn serve_run(
     options: &WorkerOptions,
     mut carry: Option<ResultBatch>,
     mut shutdown: Shutdown<'_>,
-) -> Result<RunEnd> {
-    let Some((problem, digest)) = fetch_meta(session, run).await? else {
-        return Ok(RunEnd::Lost(carry));
+) -> Result<RunEnd, RunError> {
+    let Some(Served { problem, digest, bounds }) = fetch_meta(session, run, options).await? else {
+        return Ok(RunEnd::NoMeta);
     };
-    let _token =
-        session.liveliness().declare_token(keys::worker(run, wid)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let _token = session
+        .liveliness()
+        .declare_token(keys::worker(run, wid))
+        .await
+        .map_err(|e| RunError::Fatal(anyhow::anyhow!("{e}")))?;
     info!(run = %run, problem = %problem.id(), "serving run");
     let mut seconds_per_candidate = 0.0f64;
     let (mut n_leases, mut n_evaluated, mut busy_seconds) = (0u64, 0u64, 0.0f64);
@@ -306,10 +447,13 @@ async fn serve_run(
             Some(Err(e)) => {
                 let text = String::from_utf8_lossy(&bus::payload_bytes(e.payload())).to_string();
                 if let Some(reason) = text.strip_prefix("refused: ") {
-                    return Err(Refused { run: run.into(), reason: reason.into() }.into());
+                    return Err(RunError::Refused(format!(
+                        "the coordinator refused it: {}",
+                        protocol::printable(reason, 200)
+                    )));
                 }
                 if text != "Timeout" {
-                    warn!(run = %run, "pull failed: {text}");
+                    warn!(run = %run, "pull failed: {}", protocol::printable(&text, 200));
                 }
                 Err(protocol::DecodeError::Malformed(text))
             }
@@ -321,7 +465,7 @@ async fn serve_run(
                 backoff = Duration::from_millis(50);
                 m
             }
-            Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(run, got)),
+            Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(got)),
             Err(_) => {
                 // No answer: the coordinator is gone, restarting, or the router is. Keep the results
                 // and ask again, unless the coordinator's token stays gone.
@@ -351,11 +495,13 @@ async fn serve_run(
         }
         match message {
             Message::Lease(lease) => {
+                check_lease(&lease.items, &bounds)
+                    .map_err(|e| RunError::Refused(format!("the coordinator sent a lease out of bounds: {e}")))?;
                 let n = lease.items.len();
                 if n_leases == 0 {
                     info!(run = %run, candidates = n, "first lease");
                 }
-                tracing::debug!(run = %run, lease = lease.lease, candidates = n, "lease received");
+                tracing::debug!(run = %run, lease = %lease.lease, candidates = n, "lease received");
                 n_leases += 1;
                 n_evaluated += n as u64;
                 let start = Instant::now();

@@ -29,6 +29,9 @@ struct Args {
     /// Only check that the bus can be joined (exit 0) or not (exit 1): a health check.
     #[arg(long)]
     probe: bool,
+    /// Serve diagnostic problems that abort this process on chosen designs (deployment tests only).
+    #[arg(long, hide = true)]
+    allow_aborting_problems: bool,
 }
 
 /// Resolves on Ctrl-C or SIGTERM.
@@ -46,6 +49,7 @@ async fn main_async(args: Args) -> ExitCode {
         once: args.once,
         run: args.run.clone(),
         name: args.name.clone(),
+        allow_aborting_problems: args.allow_aborting_problems,
         ..Default::default()
     };
     // A bad configuration is fatal; an unreachable router is retried: workers may start first.

@@ -13,7 +13,7 @@ use common::problems::{Diagnostic, Evaluation, Problem, ProblemSpec, Scores, Sus
 use common::simulate::{Scenario, simulate_batch};
 use worker::bus::BusArgs;
 
-use crate::bus::{BusSettings, ZenohEvaluator, new_run_id};
+use crate::bus::{DispatchSettings, ProblemShape, ZenohEvaluator, new_run_id};
 use crate::evaluator::{Evaluator, InProcessEvaluator};
 use crate::optimizer::{Candidate, CandidateId};
 
@@ -186,12 +186,16 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
         .env("RUST_LOG", "warn")
         .spawn()
         .with_context(|| format!("cannot start {}", worker_binary.display()))?;
-    let settings = BusSettings { client_of_router: true, ..BusSettings::default() };
+    let settings = DispatchSettings { client_of_router: true, ..DispatchSettings::default() };
     let measure = |spec: ProblemSpec, n: usize, batches: usize| -> Result<(Vec<f64>, Vec<f64>)> {
         let problem = spec.build().map_err(anyhow::Error::msg)?;
-        let n_vars = problem.bounds().len();
+        let shape = ProblemShape {
+            n_vars: problem.bounds().len(),
+            n_objectives: problem.objective_names().len(),
+            n_constraints: problem.constraint_names().len(),
+        };
         let mut zenoh_eval =
-            ZenohEvaluator::start(runtime.clone(), session.clone(), new_run_id(), spec, n_vars, settings.clone())?;
+            ZenohEvaluator::start(runtime.clone(), session.clone(), new_run_id(), spec, shape, settings.clone())?;
         // Warm up: the worker finds the run, builds the problem, measures its speed.
         time_batches(&mut zenoh_eval, problem.as_ref(), n, 3)?;
         // Bus and direct batches alternate, so that the VM's drift hits both alike.

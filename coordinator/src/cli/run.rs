@@ -94,6 +94,10 @@ pub struct RunArgs {
     /// Shortest lease deadline, ms: a worker that has not answered by then loses its lease.
     #[arg(long)]
     lease_floor_ms: Option<u64>,
+    /// Watchdog: a generation without any result for this long, s, has all its leases re-queued
+    /// (default: ten times the last generation's duration, at least 30 s).
+    #[arg(long, value_parser = positive_seconds)]
+    stall_timeout_s: Option<f64>,
     /// Diagnostic problem: variables.
     #[arg(long, hide = true)]
     diagnostic_vars: Option<usize>,
@@ -115,6 +119,14 @@ impl RunArgs {
     /// Neither --connect nor --listen on the command line.
     pub fn is_local(&self) -> bool {
         self.bus.is_local()
+    }
+}
+
+/// A finite number of seconds above zero.
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1e6 => Ok(v),
+        _ => Err(format!("`{text}` is not a number of seconds above 0 (at most 1e6)")),
     }
 }
 
@@ -154,6 +166,9 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
     t.direct |= args.direct;
     set(&mut t.threads, args.threads);
     set(&mut t.lease_floor_ms, args.lease_floor_ms);
+    if args.stall_timeout_s.is_some() {
+        t.stall_timeout_s = args.stall_timeout_s;
+    }
     set(&mut c.diagnostic.n_vars, args.diagnostic_vars);
     set(&mut c.diagnostic.busy_us, args.diagnostic_busy_us);
     if args.diagnostic_abort_below.is_some() {

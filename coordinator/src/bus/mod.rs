@@ -1,0 +1,348 @@
+//! The Zenoh evaluator: the coordinator's end of the bus. It announces a run, serves its pulls
+//! and tells the run loop each candidate's result, exactly once per (run, generation, candidate),
+//! whatever the workers (or anyone else on the bus) do.
+//!
+//! # Layout
+//! - [`dispatcher`]: every decision, as a pure state machine (events in, actions out, time as an
+//!   argument): leases, deadlines, fair shares, the watchdog, what is refused and why.
+//! - [`log_limit`]: log lines rate-limited per reason.
+//! - this module: the thin adapter that turns Zenoh queries and liveliness samples into the
+//!   dispatcher's events and carries out its actions.
+
+pub mod dispatcher;
+pub mod log_limit;
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use tokio::sync::mpsc;
+use tracing::{info, warn};
+use zenoh::query::Query;
+use zenoh::sample::SampleKind;
+
+use common::problems::{Evaluation, Problem, ProblemSpec};
+use common::protocol::{self, Message, RunMeta, WorkItem, keys};
+use worker::bus::payload_bytes;
+
+use crate::evaluator::Evaluator;
+use crate::optimizer::{Candidate, CandidateId};
+use dispatcher::{Action, BusStatus, Dispatcher, Event, PullId};
+pub use dispatcher::{BusCounters, DispatchSettings, ProblemShape};
+use log_limit::Level;
+
+enum Command {
+    Generation { generation: u32, items: Vec<WorkItem>, results: mpsc::UnboundedSender<(u32, Evaluation)> },
+    Finish,
+}
+
+/// What the dispatcher task shares with the run loop.
+#[derive(Default)]
+struct Shared {
+    counters: BusCounters,
+    status: BusStatus,
+    /// The last status the run loop published, to republish with `stalled` when the watchdog fires.
+    last_status: Option<serde_json::Value>,
+}
+
+/// The coordinator's end of the bus.
+pub struct ZenohEvaluator {
+    runtime: Arc<tokio::runtime::Runtime>,
+    run: String,
+    commands: mpsc::UnboundedSender<Command>,
+    shared: Arc<Mutex<Shared>>,
+    dispatcher: Option<tokio::task::JoinHandle<()>>,
+    meta: tokio::task::JoinHandle<()>,
+    _token: zenoh::liveliness::LivelinessToken,
+    /// Kept open for as long as the run: the last handle's drop closes the session.
+    session: zenoh::Session,
+}
+
+/// A fresh 128-bit run id from the OS's randomness (it names the run, it does not steer it).
+pub fn new_run_id() -> String {
+    let mut rng: rand_chacha::ChaCha20Rng = rand::make_rng();
+    format!("{:016x}{:016x}", rand::Rng::next_u64(&mut rng), rand::Rng::next_u64(&mut rng))
+}
+
+impl ZenohEvaluator {
+    /// Announces a run on `session` and starts serving its pulls.
+    pub fn start(
+        runtime: Arc<tokio::runtime::Runtime>,
+        session: zenoh::Session,
+        run: String,
+        problem: ProblemSpec,
+        shape: ProblemShape,
+        settings: DispatchSettings,
+    ) -> Result<Self> {
+        let shared = Arc::new(Mutex::new(Shared::default()));
+        let (commands, command_rx) = mpsc::unbounded_channel();
+        let digest = protocol::problem_digest(&problem);
+        let meta = protocol::encode(&Message::Meta(RunMeta { run: run.clone(), problem_digest: digest, problem }));
+        let client_of_router = settings.client_of_router;
+        let machine = Dispatcher::new(run.clone(), digest, shape, settings, rand::make_rng());
+        let (token, meta_task, dispatcher) = runtime.block_on(async {
+            let zerr = |e: zenoh::Error| anyhow::anyhow!("{e}");
+            // Bounded: a query holds its payload (at most the protocol's message limit).
+            let pulls = session
+                .declare_queryable(keys::pull(&run))
+                .complete(true)
+                .with(zenoh::handlers::FifoChannel::new(256))
+                .await
+                .map_err(zerr)?;
+            let meta_queryable = session.declare_queryable(keys::meta(&run)).complete(true).await.map_err(zerr)?;
+            let workers = session
+                .liveliness()
+                .declare_subscriber(keys::all_workers(&run))
+                .history(true)
+                .with(zenoh::handlers::FifoChannel::new(4096))
+                .await
+                .map_err(zerr)?;
+            let meta_task = tokio::spawn(async move {
+                while let Ok(query) = meta_queryable.recv_async().await {
+                    let _ = query.reply(query.key_expr().clone(), meta.clone()).await;
+                }
+            });
+            let adapter =
+                Adapter { session: session.clone(), shared: shared.clone(), client_of_router, run: run.clone() };
+            let dispatcher = tokio::spawn(adapter.serve(machine, pulls, workers, command_rx));
+            // Announce the run last, once every queryable is in place.
+            let token = session.liveliness().declare_token(keys::coordinator(&run)).await.map_err(zerr)?;
+            anyhow::Ok((token, meta_task, dispatcher))
+        })?;
+        info!(run = %run, "run announced on the bus");
+        Ok(Self {
+            runtime,
+            run,
+            commands,
+            shared,
+            dispatcher: Some(dispatcher),
+            meta: meta_task,
+            _token: token,
+            session,
+        })
+    }
+
+    pub fn counters(&self) -> BusCounters {
+        self.shared.lock().expect("bus state lock").counters.clone()
+    }
+
+    fn status(&self) -> BusStatus {
+        self.shared.lock().expect("bus state lock").status
+    }
+}
+
+impl Evaluator for ZenohEvaluator {
+    fn evaluate(
+        &mut self,
+        _problem: &dyn Problem,
+        candidates: &[Candidate],
+        report: &mut dyn FnMut(CandidateId, Evaluation),
+    ) -> Result<()> {
+        let Some(first) = candidates.first() else { return Ok(()) };
+        let generation = first.id.generation;
+        let (tx, mut rx) = mpsc::unbounded_channel();
+        let items: Vec<WorkItem> =
+            candidates.iter().map(|c| WorkItem { generation, index: c.id.index, x: c.x.clone() }).collect();
+        self.commands
+            .send(Command::Generation { generation, items, results: tx })
+            .map_err(|_| anyhow::anyhow!("the bus dispatcher has stopped"))?;
+        let by_index: HashMap<u32, CandidateId> = candidates.iter().map(|c| (c.id.index, c.id)).collect();
+        let mut received = 0;
+        while received < candidates.len() {
+            let Some((index, evaluation)) = self.runtime.block_on(rx.recv()) else {
+                anyhow::bail!("the bus dispatcher stopped in generation {generation}");
+            };
+            let id = *by_index.get(&index).context("the dispatcher returned an unknown candidate")?;
+            report(id, evaluation);
+            received += 1;
+        }
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        format!("zenoh bus, run {}", self.run)
+    }
+
+    fn workers(&self) -> Option<usize> {
+        Some(self.status().workers)
+    }
+
+    fn publish_status(&self, status: &serde_json::Value) {
+        let mut status = status.clone();
+        status["stalled"] = serde_json::Value::Bool(self.status().stalled);
+        self.shared.lock().expect("bus state lock").last_status = Some(status.clone());
+        publish(&self.runtime.handle().clone(), &self.session, &self.run, &status);
+    }
+
+    fn report(&self) -> Option<serde_json::Value> {
+        let mut value = serde_json::to_value(self.counters()).ok()?;
+        value["run"] = serde_json::Value::String(self.run.clone());
+        Some(value)
+    }
+
+    fn finish(&mut self) {
+        let _ = self.commands.send(Command::Finish);
+        if let Some(d) = self.dispatcher.take() {
+            // Let the workers' next pulls see `Done`.
+            let _ = self.runtime.block_on(async { tokio::time::timeout(Duration::from_secs(5), d).await });
+        }
+    }
+}
+
+impl Drop for ZenohEvaluator {
+    fn drop(&mut self) {
+        if let Some(d) = self.dispatcher.take() {
+            d.abort();
+        }
+        self.meta.abort();
+    }
+}
+
+/// Puts a status on the run's status key, best effort, off the caller's path.
+fn publish(runtime: &tokio::runtime::Handle, session: &zenoh::Session, run: &str, status: &serde_json::Value) {
+    let (session, key, text) = (session.clone(), keys::status(run), status.to_string());
+    runtime.spawn(async move {
+        let _ = session.put(key, text).encoding(zenoh::bytes::Encoding::APPLICATION_JSON).await;
+    });
+}
+
+/// Turns Zenoh traffic into dispatcher events and carries out the dispatcher's actions.
+struct Adapter {
+    session: zenoh::Session,
+    shared: Arc<Mutex<Shared>>,
+    client_of_router: bool,
+    run: String,
+}
+
+impl Adapter {
+    async fn serve(
+        self,
+        mut machine: Dispatcher,
+        pulls: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
+        workers: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+        mut commands: mpsc::UnboundedReceiver<Command>,
+    ) {
+        let start = Instant::now();
+        // Every pull handed to the dispatcher is answered by it, now or later: held until then.
+        let mut queries: HashMap<PullId, Query> = HashMap::new();
+        let mut next_pull = 0u64;
+        let mut results: Option<(u32, mpsc::UnboundedSender<(u32, Evaluation)>)> = None;
+        let mut finished = false;
+        let mut tick = tokio::time::interval(Duration::from_millis(100));
+        let mut actions = Vec::new();
+        // Answers of token checks come back here as worker names.
+        let (found_tx, mut found) = mpsc::unbounded_channel::<String>();
+        loop {
+            tokio::select! {
+                Some(name) = found.recv() => {
+                    machine.handle(start.elapsed(), Event::WorkerAppeared { name }, &mut actions);
+                }
+                query = pulls.recv_async() => {
+                    let Ok(query) = query else { break };
+                    let pull = PullId(next_pull);
+                    next_pull += 1;
+                    let bytes = query.payload().map(|p| payload_bytes(p).into_owned()).unwrap_or_default();
+                    queries.insert(pull, query);
+                    let message = protocol::decode(&bytes);
+                    machine.handle(start.elapsed(), Event::Pull { pull, message }, &mut actions);
+                }
+                sample = workers.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    let Some(name) = keys::worker_of(sample.key_expr().as_str()).map(str::to_string) else { continue };
+                    let event = match sample.kind() {
+                        SampleKind::Put => Event::WorkerAppeared { name },
+                        SampleKind::Delete => Event::WorkerVanished { name, router_lost: self.router_lost().await },
+                    };
+                    machine.handle(start.elapsed(), event, &mut actions);
+                }
+                command = commands.recv(), if !finished => {
+                    let event = match command {
+                        Some(Command::Generation { generation, items, results: tx }) => {
+                            results = Some((generation, tx));
+                            Event::Generation { generation, items }
+                        }
+                        Some(Command::Finish) | None => {
+                            finished = true;
+                            Event::Finish
+                        }
+                    };
+                    machine.handle(start.elapsed(), event, &mut actions);
+                }
+                _ = tick.tick() => {
+                    machine.handle(start.elapsed(), Event::Tick, &mut actions);
+                    if machine.is_done(start.elapsed()) {
+                        self.carry_out(&mut actions, &mut queries, &results, &found_tx).await;
+                        break;
+                    }
+                }
+            }
+            self.carry_out(&mut actions, &mut queries, &results, &found_tx).await;
+            let mut shared = self.shared.lock().expect("bus state lock");
+            shared.counters.clone_from(machine.counters());
+            shared.status = machine.status();
+        }
+    }
+
+    async fn carry_out(
+        &self,
+        actions: &mut Vec<Action>,
+        queries: &mut HashMap<PullId, Query>,
+        results: &Option<(u32, mpsc::UnboundedSender<(u32, Evaluation)>)>,
+        found: &mpsc::UnboundedSender<String>,
+    ) {
+        for action in actions.drain(..) {
+            match action {
+                Action::Reply { pull, message } => {
+                    if let Some(q) = queries.remove(&pull) {
+                        let _ = q.reply(q.key_expr().clone(), protocol::encode(&message)).await;
+                    }
+                }
+                Action::Refuse { pull, reason } => {
+                    if let Some(q) = queries.remove(&pull) {
+                        let _ = q.reply_err(reason).await;
+                    }
+                }
+                Action::Record { generation, index, evaluation, .. } => {
+                    if let Some((g, tx)) = results
+                        && *g == generation
+                    {
+                        let _ = tx.send((index, evaluation));
+                    }
+                }
+                Action::Log(line) => match line.level {
+                    Level::Info => info!("{}", line.text),
+                    Level::Warn => warn!("{}", line.text),
+                },
+                Action::CheckToken { name } => {
+                    // Off the loop: a liveliness query takes a round trip.
+                    let (session, key, found) = (self.session.clone(), keys::worker(&self.run, &name), found.clone());
+                    tokio::spawn(async move {
+                        let Ok(replies) = session.liveliness().get(key).timeout(Duration::from_secs(2)).await else {
+                            return;
+                        };
+                        while let Ok(reply) = replies.recv_async().await {
+                            if reply.result().is_ok() {
+                                let _ = found.send(name);
+                                return;
+                            }
+                        }
+                    });
+                }
+                Action::Stalled => {
+                    let last = self.shared.lock().expect("bus state lock").last_status.clone();
+                    if let Some(mut status) = last {
+                        status["stalled"] = serde_json::Value::Bool(true);
+                        publish(&tokio::runtime::Handle::current(), &self.session, &self.run, &status);
+                    }
+                }
+            }
+        }
+    }
+
+    /// True when this coordinator is a client that has lost its router: then workers vanish from
+    /// its view without having died.
+    async fn router_lost(&self) -> bool {
+        self.client_of_router && self.session.info().routers_zid().await.next().is_none()
+    }
+}
