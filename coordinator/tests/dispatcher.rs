@@ -353,3 +353,41 @@ fn every_pull_is_answered_and_the_run_ends_with_done() {
     h.vanish("w");
     assert!(h.d.is_done(h.now));
 }
+
+#[test]
+fn at_the_tail_an_idle_worker_gets_a_copy_of_a_late_lease_and_the_first_result_wins() {
+    let mut h = Harness::new(DispatchSettings::default());
+    h.appear("honest");
+    h.appear("hoarder");
+    h.generation(1, 20);
+    let hoarded = h.pull_lease(request("hoarder", None)).expect("lease");
+    // The honest worker takes and returns everything else, quickly.
+    let mut carry = None;
+    let early = loop {
+        let pull = h.pull(request("honest", carry.take()));
+        let Some(lease) = h.lease_of(pull) else { break pull };
+        h.advance(ms(1));
+        carry = Some(results(lease.lease, &lease.items));
+    };
+    assert_eq!(h.records.len(), 20 - hoarded.items.len());
+    // Nothing is queued and the hoarder's lease is young: the honest worker's pull is held.
+    assert!(h.answer(early).is_none());
+    h.advance(ms(600));
+    let mut copy = h.lease_of(early).expect("a copy of the late lease");
+    // Copies until every hoarded candidate has its result.
+    while h.records.len() < 20 {
+        assert!(copy.items.iter().all(|c| hoarded.items.contains(c)), "only the late lease is copied");
+        let pull = h.pull(request("honest", Some(results(copy.lease, &copy.items))));
+        if h.records.len() < 20 {
+            copy = h.lease_of(pull).expect("the next copy");
+        }
+    }
+    assert_eq!(h.d.counters().speculated, hoarded.items.len() as u64);
+    assert_eq!(h.recorded_indices(1), (0..20).collect::<Vec<_>>());
+    assert_eq!(h.d.counters().requeued_deadline, 0, "no deadline was waited for");
+    // The hoarder's late return is a duplicate; a lying one is noticed.
+    let mut lie = results(hoarded.lease, &hoarded.items);
+    lie.items[0].evaluation = Ok(Scores { objectives: vec![-1.0, -1.0], constraints: vec![] });
+    h.pull(request("hoarder", Some(lie)));
+    assert_eq!(h.d.counters().mismatches, 1);
+}

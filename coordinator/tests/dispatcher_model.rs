@@ -440,8 +440,8 @@ impl World {
         let f = self.h.d.footprint();
         let n = self.n_items as usize;
         assert!(f.workers <= MAX_WORKERS, "{f:?}");
-        assert!(f.active_leases <= n, "active leases hold distinct candidates: {f:?}");
-        assert!(f.lease_items <= 3 * n, "{f:?}");
+        assert!(f.active_leases <= 2 * n, "each candidate is in at most two active leases: {f:?}");
+        assert!(f.lease_items <= 4 * n, "two active copies at most, and an overdue budget of 2n: {f:?}");
         assert!(f.closed_leases <= 2 * n + 2 * MAX_WORKERS + 64, "{f:?}");
         assert!(f.held_pulls <= f.workers && f.active_workers <= f.workers, "{f:?}");
         assert!(f.tokenless_pulls <= DispatchSettings::default().max_tokenless_pulls, "{f:?}");

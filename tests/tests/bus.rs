@@ -93,18 +93,19 @@ fn a_stopped_worker_loses_its_lease_and_its_late_result_is_dropped() {
     // Stop it holding its second lease: by then its speed is measured and the lease has a deadline.
     stalled.wait_for_log_n("lease received", 2, LONG);
     stalled.signal("STOP");
-    // Another worker takes over once the lease's deadline passes.
+    // Another worker takes over: a copy of the late lease, or the lease itself once its deadline passes.
     let helper = worker(port, &dir, "helper", &[]);
-    coord.wait_for_log("lease deadline passed", LONG);
     helper.wait_for_log("first lease", LONG);
+    std::thread::sleep(Duration::from_millis(1500));
     stalled.signal("CONT");
     assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
     let direct = direct_front(&strs(&args), &dir.join("direct"));
     assert_eq!(front_csv(&dir.join("bus")), direct);
     let transport = &front_json(&dir.join("bus"))["transport"];
-    assert!(transport["requeued_deadline"].as_u64().unwrap() > 0, "{transport}");
-    assert!(transport["late"].as_u64().unwrap() > 0, "the stalled worker's result came late: {transport}");
-    assert_eq!(transport["results"].as_u64().unwrap(), 24 * 6);
+    let count = |k: &str| transport[k].as_u64().unwrap();
+    assert!(count("requeued_deadline") + count("speculated") > 0, "{transport}");
+    assert!(count("late") + count("duplicates") > 0, "the stalled worker's result came too late: {transport}");
+    assert_eq!(count("results"), 24 * 6);
 }
 
 #[test]

@@ -60,6 +60,9 @@ pub struct DispatchSettings {
     pub target_lease_time: Duration,
     /// A pull with nothing to hand out is held this long, then answered `Wait`.
     pub hold: Duration,
+    /// At the tail of a generation, an idle worker gets a copy of another worker's lease once
+    /// that lease is this old and three times its expected time (first result wins).
+    pub speculate_after: Duration,
     /// Leases of a candidate that may die with their worker before it is marked failed.
     pub max_attempts: u32,
     /// How long a worker that vanished while the router was away may take to come back before its
@@ -96,6 +99,7 @@ impl Default for DispatchSettings {
             deadline_factor: 5.0,
             target_lease_time: Duration::from_millis(50),
             hold: Duration::from_secs(1),
+            speculate_after: Duration::from_millis(500),
             max_attempts: 3,
             mass_loss_grace: Duration::from_secs(10),
             max_lease_bytes: 48 * 1024,
@@ -191,6 +195,11 @@ pub struct BusCounters {
     pub requeued_stalled: u64,
     /// Times the watchdog found a generation without progress.
     pub stalls: u64,
+    /// Candidates copied to an idle worker from a late lease at the tail of a generation.
+    pub speculated: u64,
+    /// Second results of a candidate whose bits differ from the first (a worker that lies, or
+    /// evaluates another way).
+    pub mismatches: u64,
     /// Candidates marked failed after killing `max_attempts` workers.
     pub poisoned: u64,
     /// Messages (or result items) refused, by reason.
@@ -250,6 +259,8 @@ struct Generation {
     number: u32,
     items: Vec<WorkItem>,
     recorded: Vec<bool>,
+    /// A digest of each recorded result, to notice a second result that differs.
+    digests: Vec<u64>,
     /// Active leases holding each candidate.
     holders: Vec<u16>,
     in_pending: Vec<bool>,
@@ -311,8 +322,9 @@ pub struct Dispatcher {
     finished_at: Option<Now>,
     /// Open leases of the current generation (active and overdue).
     leases: HashMap<LeaseId, Lease>,
-    /// Active leases by deadline.
+    /// Active leases by deadline, and by the time they were issued.
     deadlines: BTreeSet<(Now, LeaseId)>,
+    by_issue: BTreeSet<(Now, LeaseId)>,
     /// Overdue leases, oldest first, and the candidates they name (evicted beyond a budget).
     overdue: VecDeque<LeaseId>,
     overdue_items: usize,
@@ -370,6 +382,7 @@ impl Dispatcher {
             finished_at: None,
             leases: HashMap::new(),
             deadlines: BTreeSet::new(),
+            by_issue: BTreeSet::new(),
             overdue: VecDeque::new(),
             overdue_items: 0,
             closed: HashMap::new(),
@@ -475,6 +488,7 @@ impl Dispatcher {
             number,
             items,
             recorded: vec![false; n],
+            digests: vec![0; n],
             holders: vec![0; n],
             in_pending: vec![true; n],
             deaths: vec![0; n],
@@ -525,6 +539,7 @@ impl Dispatcher {
     /// its candidates' holder counts.
     fn deactivate(&mut self, id: LeaseId, lease: &Lease) {
         self.deadlines.remove(&(lease.deadline, id));
+        self.by_issue.remove(&(lease.issued, id));
         if let Some(w) = self.workers.get_mut(&lease.worker) {
             w.leases.retain(|l| *l != id);
             w.outstanding = w.outstanding.saturating_sub(lease.items.len());
@@ -620,6 +635,7 @@ impl Dispatcher {
             return false;
         }
         *slot = true;
+        g.digests[index as usize] = digest(&evaluation);
         g.n_recorded += 1;
         g.last_progress = now;
         self.stalled = false;
@@ -798,7 +814,18 @@ impl Dispatcher {
             }
             returned[p] = true;
             let source = Source::Lease { lease: id, worker: lease.worker.clone() };
+            let bits = digest(&evaluation);
             if !self.record(now, generation, item.index, evaluation, source) {
+                let first = self.generation.as_ref().map_or(bits, |g| g.digests[item.index as usize]);
+                if first != bits {
+                    self.counters.mismatches += 1;
+                    let index = item.index;
+                    self.warn(now, "mismatch", || {
+                        format!(
+                            "worker {sender} sent a result for candidate {index} that differs from the one recorded"
+                        )
+                    });
+                }
                 if was_active {
                     self.counters.duplicates += 1;
                 } else {
@@ -1100,12 +1127,19 @@ impl Dispatcher {
 
     /// Answers held pulls while there is work to hand out.
     fn serve_held(&mut self, now: Now, out: &mut Vec<Action>) {
-        if self.finished_at.is_some() || self.generation.as_ref().is_none_or(|g| g.pending.is_empty()) {
+        // Work is queued, or a late lease could be copied.
+        let has_work = |d: &Self| {
+            d.finished_at.is_none()
+                && d.generation.as_ref().is_some_and(|g| {
+                    !g.is_complete() && (!g.pending.is_empty() || (d.run_observed.is_some() && !d.by_issue.is_empty()))
+                })
+        };
+        if !has_work(self) {
             return;
         }
         let keys: Vec<(Now, PullId)> = self.held.keys().copied().collect();
         for key in keys {
-            if self.generation.as_ref().is_none_or(|g| g.pending.is_empty()) {
+            if !has_work(self) {
                 break;
             }
             let Some(held) = self.held.remove(&key) else { continue };
@@ -1166,43 +1200,17 @@ impl Dispatcher {
     fn make_lease(&mut self, now: Now, worker: &str, acked: Option<LeaseId>) -> Option<LeaseReply> {
         let g = self.generation.as_ref()?;
         let w = self.workers.get(worker)?;
-        if g.pending.is_empty() {
-            return None;
-        }
-        let size = self.lease_size(w, g.pending.len(), g.items.len());
-        if size == 0 {
-            return None;
-        }
         let per_candidate = w.observed.or(self.run_observed);
-        let g = self.generation.as_mut()?;
-        let mut picked = Vec::with_capacity(size);
-        while let Some(&i) = g.pending.front() {
-            let k = i as usize;
-            if g.recorded[k] || g.holders[k] > 0 {
-                g.pending.pop_front();
-                g.in_pending[k] = false;
-                continue;
-            }
-            // A candidate whose lease died with its worker goes out alone: if it kills workers,
-            // it kills no other candidate's lease.
-            if g.deaths[k] > 0 {
-                if picked.is_empty() {
-                    picked.push(i);
-                    g.pending.pop_front();
-                    g.in_pending[k] = false;
-                }
-                break;
-            }
-            if picked.len() == size {
-                break;
-            }
-            picked.push(i);
-            g.pending.pop_front();
-            g.in_pending[k] = false;
+        let size = self.lease_size(w, g.pending.len(), g.items.len());
+        let mut picked = self.take_pending(size);
+        if picked.is_empty() {
+            picked = self.late_copies(now, worker);
+            self.counters.speculated += picked.len() as u64;
         }
         if picked.is_empty() {
             return None;
         }
+        let g = self.generation.as_mut()?;
         for &i in &picked {
             g.holders[i as usize] += 1;
         }
@@ -1219,7 +1227,87 @@ impl Dispatcher {
         w.outstanding += picked.len();
         self.leases.insert(id, Lease { worker: worker.into(), items: picked, issued: now, deadline, active: true });
         self.deadlines.insert((deadline, id));
+        self.by_issue.insert((now, id));
         self.counters.leases += 1;
         Some(LeaseReply { acked, lease: id, items })
+    }
+
+    /// Up to `size` candidates from the front of the queue (skipping what was recorded or leased
+    /// since it was queued).
+    fn take_pending(&mut self, size: usize) -> Vec<u32> {
+        let Some(g) = self.generation.as_mut() else { return vec![] };
+        let mut picked = Vec::with_capacity(size.min(g.pending.len()));
+        while let Some(&i) = g.pending.front() {
+            let k = i as usize;
+            if g.recorded[k] || g.holders[k] > 0 {
+                g.pending.pop_front();
+                g.in_pending[k] = false;
+                continue;
+            }
+            if picked.len() == size {
+                break;
+            }
+            // A candidate whose lease died with its worker goes out alone: if it kills workers,
+            // it kills no other candidate's lease.
+            if g.deaths[k] > 0 {
+                if picked.is_empty() {
+                    picked.push(i);
+                    g.pending.pop_front();
+                    g.in_pending[k] = false;
+                }
+                break;
+            }
+            picked.push(i);
+            g.pending.pop_front();
+            g.in_pending[k] = false;
+        }
+        picked
+    }
+
+    /// At the tail of a generation (nothing queued), candidates of another worker's late lease
+    /// (a straggler, a hung worker, a hoarder) for this idle one: the first result wins, so a
+    /// generation never waits for a deadline while a worker is free. Only the oldest few leases
+    /// are looked at, each candidate is copied once, and never to a worker on probation.
+    fn late_copies(&self, now: Now, worker: &str) -> Vec<u32> {
+        let (Some(per), Some(g), Some(w)) = (self.run_observed, self.generation.as_ref(), self.workers.get(worker))
+        else {
+            return vec![];
+        };
+        if w.probation {
+            return vec![];
+        }
+        for &(issued, id) in self.by_issue.iter().take(8) {
+            let Some(lease) = self.leases.get(&id) else { continue };
+            if &*lease.worker == worker || lease.items.iter().any(|&i| g.deaths[i as usize] > 0) {
+                continue;
+            }
+            let expected = saturating_duration(3.0 * per * lease.items.len() as f64, self.settings.max_deadline);
+            if now.saturating_sub(issued) < expected.max(self.settings.speculate_after) {
+                continue;
+            }
+            let late: Vec<u32> = lease
+                .items
+                .iter()
+                .copied()
+                .filter(|&i| !g.recorded[i as usize] && g.holders[i as usize] == 1)
+                .collect();
+            if !late.is_empty() {
+                let size = self.lease_size(w, late.len(), g.items.len());
+                return late.into_iter().take(size).collect();
+            }
+        }
+        vec![]
+    }
+}
+
+/// A 64-bit digest of a result's exact bits (FNV-1a), to compare two results of one candidate.
+fn digest(evaluation: &Evaluation) -> u64 {
+    let fnv = |h: u64, bytes: &[u8]| bytes.iter().fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    let h = 0xcbf2_9ce4_8422_2325u64;
+    match evaluation {
+        Ok(s) => {
+            s.objectives.iter().chain(&s.constraints).fold(fnv(h, b"ok"), |h, v| fnv(h, &v.to_bits().to_le_bytes()))
+        }
+        Err(reason) => fnv(fnv(h, b"err"), reason.as_bytes()),
     }
 }
