@@ -1,5 +1,6 @@
 //! Helpers for the end-to-end tests: the built binaries, child processes with their logs, free
-//! loopback ports. Every wait has a deadline; a child is killed when its handle is dropped.
+//! loopback ports, a real zenohd 1.10.2 (installed once per machine if missing, cached). Every
+//! wait has a deadline; a child is killed when its handle is dropped.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -39,9 +40,15 @@ pub struct Proc {
 
 impl Proc {
     pub fn spawn(binary_name: &str, args: &[&str], dir: &Path, name: &str) -> Proc {
+        Self::spawn_path(&binary(binary_name), args, dir, name)
+    }
+
+    /// As [`Proc::spawn`], for any executable.
+    pub fn spawn_path(program: &Path, args: &[&str], dir: &Path, name: &str) -> Proc {
         let log = dir.join(format!("{name}.log"));
         let file = std::fs::File::create(&log).expect("log file");
-        let child = Command::new(binary(binary_name))
+        let binary_name = program.display().to_string();
+        let child = Command::new(program)
             .args(args)
             .env("RUST_LOG", "info,zenoh=error,worker=debug")
             .stdout(Stdio::null())
@@ -103,6 +110,30 @@ impl Proc {
     pub fn is_running(&mut self) -> bool {
         self.child.try_wait().expect("try_wait").is_none()
     }
+
+    /// Peak resident memory of the process so far (VmHWM), bytes; None once it has exited.
+    pub fn peak_rss(&self) -> Option<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.pid())).ok()?;
+        let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+        let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb * 1024)
+    }
+
+    /// Waits for the process to exit while sampling its peak memory; (exit code, peak bytes).
+    pub fn wait_sampling_memory(&mut self, timeout: Duration) -> (Option<i32>, u64) {
+        let deadline = Instant::now() + timeout;
+        let mut peak = 0;
+        loop {
+            if let Some(p) = self.peak_rss() {
+                peak = peak.max(p);
+            }
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                return (status.code(), peak);
+            }
+            assert!(Instant::now() < deadline, "{} did not exit within {timeout:?}", self.name);
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
 }
 
 impl Drop for Proc {
@@ -141,4 +172,60 @@ pub fn direct_front(args: &[&str], out: &Path) -> String {
     let status = Command::new(binary("coordinator")).args(&all).status().expect("coordinator runs");
     assert!(status.success(), "direct run failed");
     front_csv(out)
+}
+
+/// zenohd 1.10.2: `$ZENOHD`, else the cached install under /var/tmp/zenohd (the one `.ci/run` and
+/// `deploy/images/build.sh` use), installed there with `cargo install --locked` on first use.
+pub fn zenohd_binary() -> PathBuf {
+    static PATH: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    PATH.get_or_init(|| {
+        if let Some(p) = std::env::var_os("ZENOHD") {
+            return PathBuf::from(p);
+        }
+        let root = PathBuf::from("/var/tmp/zenohd");
+        let path = root.join("bin/zenohd");
+        if !path.exists() {
+            eprintln!("installing zenohd 1.10.2 into {} (once per machine, several minutes)", root.display());
+            let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+                .args(["install", "zenohd", "--version", "1.10.2", "--locked", "--root"])
+                .arg(&root)
+                .env("CARGO_TARGET_DIR", "/var/tmp/zenohd-target")
+                .status()
+                .expect("cargo runs");
+            assert!(status.success() && path.exists(), "cargo install zenohd 1.10.2 failed");
+        }
+        path
+    })
+    .clone()
+}
+
+/// A real zenohd on a loopback endpoint, with an optional configuration file; ready when its port
+/// accepts connections.
+pub fn zenohd(endpoint: &str, config: Option<&Path>, dir: &Path, name: &str) -> Proc {
+    let listen = format!("listen/endpoints:[\"{endpoint}\"]");
+    let mut args: Vec<String> = vec!["--no-multicast-scouting".into(), "--cfg".into(), listen];
+    if let Some(c) = config {
+        args.extend(["-c".into(), c.display().to_string()]);
+    } else {
+        args.extend(["--cfg".into(), "plugins_loading/enabled:false".into()]);
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let p = Proc::spawn_path(&zenohd_binary(), &args, dir, name);
+    let port: u16 = endpoint.rsplit(':').next().and_then(|p| p.parse().ok()).expect("endpoint with a port");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < deadline, "zenohd did not listen on {endpoint}; log:\n{}", p.log_text());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    p
+}
+
+/// A shipped file of `deploy/`, with `/run/secrets/` (where containers mount their secrets)
+/// pointing into `secrets` instead, written into `dir`; its path.
+pub fn shipped_config(name: &str, secrets: &Path, dir: &Path) -> PathBuf {
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh").join(name);
+    let text = std::fs::read_to_string(&source).unwrap_or_else(|e| panic!("{}: {e}", source.display()));
+    let path = dir.join(name);
+    std::fs::write(&path, text.replace("/run/secrets/", &format!("{}/", secrets.display()))).expect("config");
+    path
 }

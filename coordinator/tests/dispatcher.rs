@@ -391,3 +391,44 @@ fn at_the_tail_an_idle_worker_gets_a_copy_of_a_late_lease_and_the_first_result_w
     h.pull(request("hoarder", Some(lie)));
     assert_eq!(h.d.counters().mismatches, 1);
 }
+
+#[test]
+fn a_worker_that_hands_candidates_back_empty_cannot_keep_them_from_a_waiting_worker() {
+    let mut h = Harness::new(DispatchSettings::default());
+    h.appear("empty");
+    h.appear("honest");
+    h.generation(1, 4);
+    let mut lease = h.pull_lease(request("empty", None)).expect("lease");
+    // The honest worker takes the rest and then waits, held.
+    let mut carry = None;
+    let waiting = loop {
+        let pull = h.pull(request("honest", carry.take()));
+        let Some(l) = h.lease_of(pull) else { break pull };
+        carry = Some(results(l.lease, &l.items));
+    };
+    // Handing back empty, again and again: the candidates go to the waiting worker, not back.
+    for _ in 0..10 {
+        let back = ResultBatch { lease: lease.lease, items: vec![] };
+        match h.pull_lease(request("empty", Some(back))) {
+            Some(l) => {
+                assert!(l.items.iter().all(|i| !lease.items.contains(i)), "got its own candidates back");
+                lease = l;
+            }
+            None => break,
+        }
+    }
+    let got = h.lease_of(waiting).expect("the waiting worker was served");
+    assert!(!got.items.is_empty());
+    h.pull(request("honest", Some(results(got.lease, &got.items))));
+    // Whatever the empty worker still holds is copied to the honest one once it is late.
+    for _ in 0..20 {
+        if h.records.len() == 4 {
+            break;
+        }
+        h.advance(ms(600));
+        if let Some(l) = h.pull_lease(request("honest", None)) {
+            h.pull(request("honest", Some(results(l.lease, &l.items))));
+        }
+    }
+    assert_eq!(h.recorded_indices(1), vec![0, 1, 2, 3]);
+}

@@ -74,6 +74,8 @@ pub struct DispatchSettings {
     pub max_result_bytes: usize,
     /// Workers tracked at once; tokens beyond are ignored (counted).
     pub max_workers: usize,
+    /// Active leases one worker may hold at once.
+    pub max_leases_per_worker: usize,
     /// Pulls from workers whose token has not arrived yet that are held at once.
     pub max_tokenless_pulls: usize,
     /// A worker counts towards fair shares while it pulled within this window.
@@ -105,6 +107,7 @@ impl Default for DispatchSettings {
             max_lease_bytes: 48 * 1024,
             max_result_bytes: 96 * 1024,
             max_workers: 16_384,
+            max_leases_per_worker: 4,
             max_tokenless_pulls: 256,
             activity_window: Duration::from_secs(10),
             stall_timeout: None,
@@ -266,6 +269,11 @@ struct Generation {
     in_pending: Vec<bool>,
     /// Leases of each candidate that died with their worker.
     deaths: Vec<u32>,
+    /// The worker (by a digest of its name) that last lost each candidate: its lease came back
+    /// without it, passed its deadline, or was stalled. It is not given that candidate again
+    /// while another worker is active, so a worker cannot keep a candidate from the others by
+    /// taking it back each time it loses it.
+    lost_by: Vec<Option<u64>>,
     pending: VecDeque<u32>,
     n_recorded: usize,
     started: Now,
@@ -302,6 +310,8 @@ struct Worker {
     probation: bool,
     /// Key of its held pull in `held`, if any.
     held: Option<(Now, PullId)>,
+    /// It pulled during this run and has not been told `Done` yet.
+    owed_done: bool,
 }
 
 struct HeldPull {
@@ -343,6 +353,8 @@ pub struct Dispatcher {
     suspects: HashMap<Box<str>, (Now, Vec<u32>)>,
     /// Run-wide smoothed wall time per candidate of one worker, s.
     run_observed: Option<f64>,
+    /// Keys the digests of worker names in `lost_by`.
+    names: std::hash::RandomState,
     last_generation_time: Option<Duration>,
     stalled: bool,
     counters: BusCounters,
@@ -394,6 +406,7 @@ impl Dispatcher {
             tokenless: BTreeMap::new(),
             suspects: HashMap::new(),
             run_observed: None,
+            names: std::hash::RandomState::new(),
             last_generation_time: None,
             stalled: false,
             counters: BusCounters::default(),
@@ -429,9 +442,12 @@ impl Dispatcher {
         }
     }
 
-    /// The run is over and every worker has been told (or the linger has passed).
+    /// The run is over and every worker that took part has been told so (or has left, or the
+    /// linger has passed). Tokens that never pulled are not waited for.
     pub fn is_done(&self, now: Now) -> bool {
-        self.finished_at.is_some_and(|t| self.workers.is_empty() || now.saturating_sub(t) >= self.settings.done_linger)
+        self.finished_at.is_some_and(|t| {
+            !self.workers.values().any(|w| w.owed_done) || now.saturating_sub(t) >= self.settings.done_linger
+        })
     }
 
     /// Reacts to one event; the actions it takes are appended to `out`.
@@ -492,6 +508,7 @@ impl Dispatcher {
             holders: vec![0; n],
             in_pending: vec![true; n],
             deaths: vec![0; n],
+            lost_by: vec![None; n],
             pending: (0..n as u32).collect(),
             n_recorded: 0,
             started: now,
@@ -508,6 +525,9 @@ impl Dispatcher {
         }
         self.generation = None;
         for (_, held) in std::mem::take(&mut self.held).into_iter().chain(std::mem::take(&mut self.tokenless)) {
+            if let Some(w) = self.workers.get_mut(&held.worker) {
+                w.owed_done = false;
+            }
             out.push(Action::Reply { pull: held.pull, message: Message::Done(DoneReply { acked: held.acked }) });
         }
         for w in self.workers.values_mut() {
@@ -562,6 +582,12 @@ impl Dispatcher {
         self.deactivate(id, &lease);
         lease.active = false;
         let items = lease.items.clone();
+        let loser = self.name_digest(&lease.worker);
+        if let Some(g) = self.generation.as_mut() {
+            for &i in &items {
+                g.lost_by[i as usize] = Some(loser);
+            }
+        }
         self.overdue_items += items.len();
         self.overdue.push_back(id);
         self.leases.insert(id, lease);
@@ -694,9 +720,18 @@ impl Dispatcher {
         let worker: Box<str> = worker.into();
         let threads = threads.clamp(1, limits::MAX_THREADS);
         let claimed = (claimed > 0.0).then(|| claimed.clamp(1e-9, limits::MAX_SECONDS_PER_CANDIDATE));
+        let requeued_before = self.counters.requeued_returned_without;
         let acked = results.map(|batch| self.take_results(now, &worker, batch));
+        // Candidates this worker just handed back without results go first to pulls that were
+        // already waiting.
+        if self.counters.requeued_returned_without > requeued_before {
+            self.serve_held(now, out);
+        }
         let held = HeldPull { pull, worker: worker.clone(), threads, acked };
         if self.finished_at.is_some() {
+            if let Some(w) = self.workers.get_mut(&worker) {
+                w.owed_done = false;
+            }
             out.push(Action::Reply { pull, message: Message::Done(DoneReply { acked }) });
             return;
         }
@@ -715,6 +750,7 @@ impl Dispatcher {
             return;
         };
         w.threads = threads;
+        w.owed_done = true;
         if claimed.is_some() {
             w.claimed = claimed;
         }
@@ -849,7 +885,11 @@ impl Dispatcher {
             // What the lease had but did not bring back goes to others at once.
             let missing: Vec<u32> = items.iter().zip(&returned).filter(|(_, r)| !**r).map(|(i, _)| *i).collect();
             if !missing.is_empty() {
+                let loser = self.name_digest(sender);
                 let g = self.generation.as_mut().expect("checked above");
+                for &i in &missing {
+                    g.lost_by[i as usize] = Some(loser);
+                }
                 let mut requeued = 0;
                 for &i in missing.iter().rev() {
                     if !g.recorded[i as usize] && g.holders[i as usize] == 0 && !g.in_pending[i as usize] {
@@ -861,6 +901,10 @@ impl Dispatcher {
             }
         }
         id
+    }
+
+    fn name_digest(&self, name: &str) -> u64 {
+        std::hash::BuildHasher::hash_one(&self.names, name)
     }
 
     fn on_appeared(&mut self, now: Now, name: String, out: &mut Vec<Action>) {
@@ -918,6 +962,7 @@ impl Dispatcher {
                 last_pull: None,
                 probation: false,
                 held: None,
+                owed_done: false,
             },
         );
         self.join_order.push_back(name);
@@ -1130,9 +1175,9 @@ impl Dispatcher {
         // Work is queued, or a late lease could be copied.
         let has_work = |d: &Self| {
             d.finished_at.is_none()
-                && d.generation.as_ref().is_some_and(|g| {
-                    !g.is_complete() && (!g.pending.is_empty() || (d.run_observed.is_some() && !d.by_issue.is_empty()))
-                })
+                && d.generation
+                    .as_ref()
+                    .is_some_and(|g| !g.is_complete() && (!g.pending.is_empty() || !d.by_issue.is_empty()))
         };
         if !has_work(self) {
             return;
@@ -1200,9 +1245,13 @@ impl Dispatcher {
     fn make_lease(&mut self, now: Now, worker: &str, acked: Option<LeaseId>) -> Option<LeaseReply> {
         let g = self.generation.as_ref()?;
         let w = self.workers.get(worker)?;
+        if w.leases.len() >= self.settings.max_leases_per_worker {
+            return None;
+        }
         let per_candidate = w.observed.or(self.run_observed);
         let size = self.lease_size(w, g.pending.len(), g.items.len());
-        let mut picked = self.take_pending(size);
+        let excluded = (self.activity.len() > 1).then(|| self.name_digest(worker));
+        let mut picked = self.take_pending(size, excluded);
         if picked.is_empty() {
             picked = self.late_copies(now, worker);
             self.counters.speculated += picked.len() as u64;
@@ -1233,10 +1282,11 @@ impl Dispatcher {
     }
 
     /// Up to `size` candidates from the front of the queue (skipping what was recorded or leased
-    /// since it was queued).
-    fn take_pending(&mut self, size: usize) -> Vec<u32> {
+    /// since it was queued, and, within a few, what the `excluded` worker lost last).
+    fn take_pending(&mut self, size: usize, excluded: Option<u64>) -> Vec<u32> {
         let Some(g) = self.generation.as_mut() else { return vec![] };
         let mut picked = Vec::with_capacity(size.min(g.pending.len()));
+        let mut skipped = Vec::new();
         while let Some(&i) = g.pending.front() {
             let k = i as usize;
             if g.recorded[k] || g.holders[k] > 0 {
@@ -1246,6 +1296,10 @@ impl Dispatcher {
             }
             if picked.len() == size {
                 break;
+            }
+            if excluded.is_some() && g.lost_by[k] == excluded && skipped.len() < 64 {
+                skipped.push(g.pending.pop_front().expect("front"));
+                continue;
             }
             // A candidate whose lease died with its worker goes out alone: if it kills workers,
             // it kills no other candidate's lease.
@@ -1261,6 +1315,9 @@ impl Dispatcher {
             g.pending.pop_front();
             g.in_pending[k] = false;
         }
+        for i in skipped.into_iter().rev() {
+            g.pending.push_front(i);
+        }
         picked
     }
 
@@ -1269,13 +1326,14 @@ impl Dispatcher {
     /// generation never waits for a deadline while a worker is free. Only the oldest few leases
     /// are looked at, each candidate is copied once, and never to a worker on probation.
     fn late_copies(&self, now: Now, worker: &str) -> Vec<u32> {
-        let (Some(per), Some(g), Some(w)) = (self.run_observed, self.generation.as_ref(), self.workers.get(worker))
-        else {
+        let (Some(g), Some(w)) = (self.generation.as_ref(), self.workers.get(worker)) else {
             return vec![];
         };
-        if w.probation {
+        if w.probation || w.leases.len() >= self.settings.max_leases_per_worker {
             return vec![];
         }
+        // Before anything was measured, a lease is late after `speculate_after`.
+        let per = self.run_observed.unwrap_or(0.0);
         for &(issued, id) in self.by_issue.iter().take(8) {
             let Some(lease) = self.leases.get(&id) else { continue };
             if &*lease.worker == worker || lease.items.iter().any(|&i| g.deaths[i as usize] > 0) {
