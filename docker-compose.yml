@@ -3,6 +3,10 @@
 #   docker-compose up --scale worker=4        # results in ./out
 #   docker-compose down
 # COORDINATOR_ARGS replaces the coordinator's optimisation (default: the paper study).
+# The router has no authentication here, so its port is published on 127.0.0.1 only: to let
+# workers on other hosts in, use the secured variant (mutual TLS and roles), README "Security":
+#   deploy/zenoh/make-secrets.sh deploy/zenoh/secrets
+#   docker-compose -f docker-compose.yml -f docker-compose.secure.yml up --scale worker=4
 version: "2.4"
 
 services:
@@ -12,7 +16,7 @@ services:
     volumes:
       - ./deploy/zenoh/router.json5:/etc/zenoh/router.json5:ro
     ports:
-      - "7447:7447"
+      - "${ROUTER_PUBLISH:-127.0.0.1:7447}:7447"
     healthcheck:
       test: ["CMD", "/usr/local/bin/worker", "--probe", "--connect", "tcp/127.0.0.1:7447"]
       interval: 2s

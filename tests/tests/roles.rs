@@ -1,0 +1,243 @@
+//! Roles on the bus, enforced by the router: zenohd 1.10.2 with the shipped access-control
+//! configurations (deploy/zenoh/router-usrpwd.json5 and router-mtls.json5, their /run/secrets
+//! paths pointed at secrets made by the shipped make-secrets.sh). A client holding worker
+//! credentials that acts as a coordinator (announces a run, serves its meta, puts on a status key)
+//! is refused by the router: honest workers never see its run, watchers never see its status, and
+//! the real run ends with the direct run's front. Without access control the same acts succeed,
+//! so the test can tell.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::problems::{Diagnostic, ProblemSpec};
+use common::protocol::{self, Message, RunMeta, keys};
+use end_to_end::*;
+
+const LONG: Duration = Duration::from_secs(120);
+const BNH: &[&str] = &["--problem", "bnh", "--pop", "16", "--generations", "10", "--seed", "8", "--no-plots"];
+const FAKE_RUN: &str = "0000000000000000000000000000fa4e";
+
+/// Every secret of a secured bus, made by the shipped script.
+fn make_secrets(dir: &Path) -> PathBuf {
+    let secrets = dir.join("secrets");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/make-secrets.sh");
+    let status = std::process::Command::new("bash")
+        .arg(script)
+        .arg(&secrets)
+        .arg("localhost")
+        .status()
+        .expect("bash runs (openssl is needed to make the test certificates)");
+    assert!(status.success(), "make-secrets.sh failed: is openssl installed?");
+    secrets
+}
+
+/// What one client saw and did.
+struct Client {
+    rt: tokio::runtime::Runtime,
+    session: zenoh::Session,
+}
+
+impl Client {
+    /// A client of the router at `endpoint`, with a Zenoh config file (or none); None if refused.
+    fn connect(endpoint: &str, config: Option<&Path>) -> Option<Client> {
+        let rt = tokio::runtime::Runtime::new().unwrap();
+        let session = rt.block_on(async {
+            let mut c = match config {
+                Some(p) => zenoh::Config::from_file(p).unwrap(),
+                None => zenoh::Config::default(),
+            };
+            c.insert_json5("mode", "\"client\"").unwrap();
+            c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+            c.insert_json5("listen/endpoints", "[]").unwrap();
+            c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+            zenoh::open(c).await.ok()
+        })?;
+        Some(Client { rt, session })
+    }
+
+    /// Acts as a coordinator of a fake run whose problem aborts the evaluating process, and puts
+    /// a forged status on every run's status key. The declarations are returned to keep them.
+    fn impersonate_a_coordinator(&self, real_run: &str) -> impl Sized {
+        let problem = ProblemSpec::Diagnostic(Diagnostic { n_vars: 2, busy_us: 0.0, abort_below: Some(2.0) });
+        let meta = protocol::encode(&Message::Meta(RunMeta {
+            run: FAKE_RUN.into(),
+            problem_digest: protocol::problem_digest(&problem),
+            problem,
+        }));
+        self.rt.block_on(async {
+            let s = &self.session;
+            let queryable = s.declare_queryable(keys::meta(FAKE_RUN)).await.unwrap();
+            tokio::spawn(async move {
+                while let Ok(q) = queryable.recv_async().await {
+                    let _ = q.reply(q.key_expr().clone(), meta.clone()).await;
+                }
+            });
+            let token = s.liveliness().declare_token(keys::coordinator(FAKE_RUN)).await.unwrap();
+            for run in [real_run, FAKE_RUN] {
+                s.put(keys::status(run), r#"{"forged": true, "finished": true}"#).await.unwrap();
+            }
+            token
+        })
+    }
+
+    /// Runs announced on the bus, as a worker finds them.
+    fn runs(&self) -> Vec<String> {
+        self.rt.block_on(async {
+            let replies = self.session.liveliness().get(keys::all_coordinators()).await.unwrap();
+            let mut runs = Vec::new();
+            while let Ok(r) = replies.recv_async().await {
+                if let Ok(s) = r.result() {
+                    runs.extend(keys::run_of_coordinator(s.key_expr().as_str()).map(String::from));
+                }
+            }
+            runs
+        })
+    }
+
+    fn wait_for_a_run(&self) -> String {
+        let deadline = std::time::Instant::now() + LONG;
+        loop {
+            if let Some(run) = self.runs().into_iter().find(|r| r != FAKE_RUN) {
+                return run;
+            }
+            assert!(std::time::Instant::now() < deadline, "no run appeared");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+/// A secured run: zenohd with `router_config` listening on `listen`, a coordinator and an honest
+/// `--once` worker with their roles' configs, an observer watching every status key, an impostor
+/// with worker credentials, and clients with the `refused` configs (none: no config at all), which
+/// must not get in. Checks everything the module promises.
+fn secured_run(
+    dir: &Path,
+    (listen, endpoint): (&str, &str),
+    router_config: &Path,
+    role: &dyn Fn(&str) -> PathBuf,
+    refused: &[Option<PathBuf>],
+) {
+    let _router = zenohd(listen, Some(router_config), dir, "zenohd");
+    let observer = Client::connect(endpoint, Some(&role("observer"))).expect("the observer connects");
+    let statuses =
+        observer.rt.block_on(async { observer.session.declare_subscriber("suspension-opt/*/status").await }).unwrap();
+    let out = dir.join("bus");
+    let coordinator_config = role("coordinator");
+    let mut args = vec![
+        "run",
+        "--connect",
+        endpoint,
+        "--zenoh-config",
+        coordinator_config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(BNH);
+    let mut coordinator = Proc::spawn("coordinator", &args, dir, "coordinator");
+    let impostor = Client::connect(endpoint, Some(&role("worker"))).expect("worker credentials connect");
+    let real = impostor.wait_for_a_run();
+    let _fake = impostor.impersonate_a_coordinator(&real);
+    for config in refused {
+        assert!(Client::connect(endpoint, config.as_deref()).is_none(), "a client with {config:?} was let in");
+    }
+    // What an honest worker sees: only the real run.
+    let honest_view = Client::connect(endpoint, Some(&role("worker"))).expect("connects");
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(honest_view.runs(), vec![real.clone()], "the impostor's run is visible");
+    // An honest worker pinned to nothing, with --once: a run it had to refuse would end it with 2.
+    let worker_config = role("worker");
+    let mut worker = Proc::spawn(
+        "worker",
+        &["--connect", endpoint, "--zenoh-config", worker_config.to_str().unwrap(), "--once", "--threads", "1"],
+        dir,
+        "worker",
+    );
+    assert_eq!(coordinator.wait(LONG), Some(0), "{}", coordinator.log_text());
+    assert_eq!(worker.wait(LONG), Some(0), "{}", worker.log_text());
+    assert!(!worker.log_text().contains(FAKE_RUN), "{}", worker.log_text());
+    assert_eq!(front_csv(&out), direct_front(BNH, &dir.join("direct")));
+    let seen: Vec<serde_json::Value> = std::iter::from_fn(|| statuses.try_recv().ok().flatten())
+        .map(|s| serde_json::from_slice(&s.payload().to_bytes()).expect("JSON"))
+        .collect();
+    assert!(seen.iter().any(|s| s["finished"] == true && s["generation"] == 10), "the real status: {seen:?}");
+    assert!(seen.iter().all(|s| s.get("forged").is_none()), "a forged status got through: {seen:?}");
+}
+
+#[test]
+fn without_access_control_a_worker_could_announce_a_run() {
+    // The control: on an open router the impostor's acts go through, so the tests below can fail.
+    let dir = scratch("roles-open");
+    let endpoint = endpoint(free_port());
+    let _router = zenohd(&endpoint, None, &dir, "zenohd");
+    let impostor = Client::connect(&endpoint, None).expect("connects");
+    let _fake = impostor.impersonate_a_coordinator(FAKE_RUN);
+    let viewer = Client::connect(&endpoint, None).expect("connects");
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(viewer.runs(), vec![FAKE_RUN.to_string()]);
+}
+
+#[test]
+fn user_password_roles_refuse_a_worker_acting_as_a_coordinator() {
+    let dir = scratch("roles-usrpwd");
+    let secrets = make_secrets(&dir);
+    let router_config = shipped_config("router-usrpwd.json5", &secrets, &dir);
+    let role = |r: &str| secrets.join(format!("{r}-usrpwd.json5"));
+    let wrong = dir.join("wrong.json5");
+    std::fs::write(&wrong, r#"{ transport: { auth: { usrpwd: { user: "worker", password: "guessed" } } } }"#).unwrap();
+    let endpoint = endpoint(free_port());
+    secured_run(&dir, (&endpoint, &endpoint), &router_config, &role, &[None, Some(wrong)]);
+}
+
+#[test]
+fn mutual_tls_authenticates_clients_and_its_roles_refuse_a_worker_acting_as_a_coordinator() {
+    let dir = scratch("roles-mtls");
+    let secrets = make_secrets(&dir);
+    let router_config = shipped_config("router-mtls.json5", &secrets, &dir);
+    // Each client as a container sees it: /run/secrets holds ca.crt and its role's client.crt/key.
+    let role = |r: &str| {
+        let mount = dir.join(format!("mount-{r}"));
+        std::fs::create_dir_all(&mount).unwrap();
+        std::fs::copy(secrets.join("ca.crt"), mount.join("ca.crt")).unwrap();
+        std::fs::copy(secrets.join(format!("{r}.crt")), mount.join("client.crt")).unwrap();
+        std::fs::copy(secrets.join(format!("{r}.key")), mount.join("client.key")).unwrap();
+        shipped_config("client-mtls.json5", &mount, &mount)
+    };
+    // A certificate of another CA, and the bus's CA without a client certificate, are refused.
+    let other = make_secrets(&dir.join("other"));
+    let stranger = dir.join("mount-stranger");
+    std::fs::create_dir_all(&stranger).unwrap();
+    std::fs::copy(secrets.join("ca.crt"), stranger.join("ca.crt")).unwrap();
+    std::fs::copy(other.join("worker.crt"), stranger.join("client.crt")).unwrap();
+    std::fs::copy(other.join("worker.key"), stranger.join("client.key")).unwrap();
+    let stranger = shipped_config("client-mtls.json5", &stranger, &stranger);
+    let no_certificate = dir.join("ca-only.json5");
+    let ca = secrets.join("ca.crt");
+    std::fs::write(
+        &no_certificate,
+        format!("{{ transport: {{ link: {{ tls: {{ root_ca_certificate: {ca:?} }} }} }} }}"),
+    )
+    .unwrap();
+    // The router listens on loopback; clients name it as its certificate does.
+    let port = free_port();
+    let (listen, connect) = (format!("tls/127.0.0.1:{port}"), format!("tls/localhost:{port}"));
+    let refused = [None, Some(no_certificate), Some(stranger)];
+    secured_run(&dir, (&listen, &connect), &router_config, &role, &refused);
+}
+
+#[test]
+fn the_shipped_router_configurations_grant_the_same_roles_and_the_protocols_message_limit() {
+    let dir = scratch("roles-shipped");
+    let secrets = dir.join("secrets");
+    let read = |name: &str| zenoh::Config::from_file(shipped_config(name, &secrets, &dir)).unwrap();
+    let (usrpwd, mtls, plain) = (read("router-usrpwd.json5"), read("router-mtls.json5"), read("router.json5"));
+    for key in ["access_control/rules", "access_control/policies", "access_control/default_permission"] {
+        assert_eq!(usrpwd.get_json(key).unwrap(), mtls.get_json(key).unwrap(), "{key} differs");
+    }
+    assert_eq!(mtls.get_json("access_control/default_permission").unwrap(), "\"deny\"");
+    for config in [&usrpwd, &mtls, &plain] {
+        assert_eq!(
+            config.get_json("transport/link/rx/max_message_size").unwrap(),
+            protocol::ZENOH_MAX_MESSAGE_BYTES.to_string()
+        );
+    }
+}
