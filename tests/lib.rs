@@ -174,27 +174,18 @@ pub fn direct_front(args: &[&str], out: &Path) -> String {
     front_csv(out)
 }
 
-/// zenohd 1.10.2: `$ZENOHD`, else the cached install under /var/tmp/zenohd (the one `.ci/run` and
-/// `deploy/images/build.sh` use), installed there with `cargo install --locked` on first use.
+/// zenohd 1.10.2: `$ZENOHD`, else the machine's cached install, made on first use by
+/// `deploy/zenoh/install-zenohd.sh` (cargo install --locked; the one `.ci/run` uses too).
 pub fn zenohd_binary() -> PathBuf {
     static PATH: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     PATH.get_or_init(|| {
         if let Some(p) = std::env::var_os("ZENOHD") {
             return PathBuf::from(p);
         }
-        let root = PathBuf::from("/var/tmp/zenohd");
-        let path = root.join("bin/zenohd");
-        if !path.exists() {
-            eprintln!("installing zenohd 1.10.2 into {} (once per machine, several minutes)", root.display());
-            let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-                .args(["install", "zenohd", "--version", "1.10.2", "--locked", "--root"])
-                .arg(&root)
-                .env("CARGO_TARGET_DIR", "/var/tmp/zenohd-target")
-                .status()
-                .expect("cargo runs");
-            assert!(status.success() && path.exists(), "cargo install zenohd 1.10.2 failed");
-        }
-        path
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/install-zenohd.sh");
+        let out = Command::new("bash").arg(script).stderr(Stdio::inherit()).output().expect("bash runs");
+        assert!(out.status.success(), "installing zenohd 1.10.2 failed");
+        PathBuf::from(String::from_utf8(out.stdout).expect("a path").trim())
     })
     .clone()
 }

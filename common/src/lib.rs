@@ -9,10 +9,13 @@
 //! - [`simulate`]: the batch simulator (SIMD RK4 for all laws, matrix exponential for linear ones).
 //! - [`metrics`]: named metrics of a simulated design, and constraints on them.
 //! - [`protocol`]: the coordinator-worker wire protocol and key space (the only bytes in this crate).
+//! - [`log_limit`]: log lines rate-limited per reason, for both ends of the bus (pure: the caller
+//!   passes the time).
 //! - [`problems`]: the `Problem` trait, the suspension problem and the benchmarks (ZDT, BNH, OSY).
 
 pub mod comfort;
 pub mod design;
+pub mod log_limit;
 pub mod metrics;
 pub mod model;
 pub mod problems;

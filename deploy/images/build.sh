@@ -9,10 +9,7 @@ target=${CARGO_TARGET_DIR:-$root/target}
 zenohd_root=${ZENOHD_ROOT:-/var/tmp/zenohd}
 
 cargo build --release --manifest-path "$root/Cargo.toml" -p coordinator -p worker
-if [ ! -x "$zenohd_root/bin/zenohd" ]; then
-    CARGO_TARGET_DIR=${ZENOHD_TARGET_DIR:-/var/tmp/zenohd-target} \
-        cargo install zenohd --version 1.10.2 --locked --root "$zenohd_root"
-fi
+zenohd=$(ZENOHD_ROOT="$zenohd_root" "$root/deploy/zenoh/install-zenohd.sh")
 
 # stage NAME ENTRYPOINT BINARY...: a rootfs with the binaries and their libraries, then the image.
 stage() {
@@ -48,4 +45,4 @@ DOCKERFILE
 stage coordinator coordinator "$target/release/coordinator"
 stage worker worker "$target/release/worker"
 # The router image carries the worker binary too, for its health check (worker --probe).
-stage zenohd zenohd "$zenohd_root/bin/zenohd" "$target/release/worker"
+stage zenohd zenohd "$zenohd" "$target/release/worker"

@@ -22,6 +22,7 @@ use anyhow::Result;
 use tracing::{info, warn};
 use zenoh::query::ConsolidationMode;
 
+use common::log_limit::{Level, LogLimiter};
 use common::problems::{Problem, ProblemSpec};
 use common::protocol::{self, Message, PullRequest, ResultBatch, ResultItem, WorkItem, keys, limits};
 
@@ -422,6 +423,8 @@ async fn serve_run(
     let (mut n_leases, mut n_evaluated, mut busy_seconds) = (0u64, 0u64, 0.0f64);
     let mut silent_since: Option<Instant> = None;
     let mut backoff = Duration::from_millis(50);
+    // Warnings about what a coordinator answers are written once per kind per 10 s.
+    let (mut log, mut lines, started) = (LogLimiter::new(Duration::from_secs(10)), Vec::new(), Instant::now());
     loop {
         let request = PullRequest {
             worker: wid.to_string(),
@@ -453,12 +456,37 @@ async fn serve_run(
                     )));
                 }
                 if text != "Timeout" {
-                    warn!(run = %run, "pull failed: {}", protocol::printable(&text, 200));
+                    let text = protocol::printable(&text, 200);
+                    log.log(
+                        started.elapsed(),
+                        Level::Warn,
+                        "pull-failed",
+                        || format!("pull failed: {text}"),
+                        &mut lines,
+                    );
                 }
                 Err(protocol::DecodeError::Malformed(text))
             }
             None => Err(protocol::DecodeError::Malformed("no reply".into())),
         };
+        // Only a lease, a wait or the end answer a pull; anything else counts as no answer.
+        let message = message.and_then(|m| match m {
+            Message::Lease(_) | Message::Wait(_) | Message::Done(_) => Ok(m),
+            other => {
+                let kind = other.kind();
+                log.log(
+                    started.elapsed(),
+                    Level::Warn,
+                    "unexpected",
+                    || format!("a {kind} message answered a pull"),
+                    &mut lines,
+                );
+                Err(protocol::DecodeError::Malformed(kind.into()))
+            }
+        });
+        for line in lines.drain(..) {
+            warn!(run = %run, "{}", line.text);
+        }
         let message = match message {
             Ok(m) => {
                 silent_since = None;
@@ -485,10 +513,7 @@ async fn serve_run(
             Message::Lease(l) => l.acked,
             Message::Wait(w) => w.acked,
             Message::Done(d) => d.acked,
-            other => {
-                warn!(run = %run, kind = other.kind(), "unexpected reply to a pull");
-                continue;
-            }
+            _ => unreachable!("only these pass the filter above"),
         };
         if acked.is_some() && acked == carry.as_ref().map(|c| c.lease) {
             carry = None;

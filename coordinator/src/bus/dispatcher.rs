@@ -28,7 +28,7 @@ use common::protocol::{
     self, DecodeError, DoneReply, LeaseId, LeaseReply, Message, PullRequest, ResultBatch, WaitReply, WorkItem, limits,
 };
 
-use super::log_limit::{Level, LogLimiter, LogLine};
+use common::log_limit::{Level, LogLimiter, LogLine};
 
 /// Time on the dispatcher's clock: since an arbitrary start (the adapter's start, or a test's).
 pub type Now = Duration;
@@ -490,10 +490,17 @@ impl Dispatcher {
         if let Some(previous) = &self.generation {
             self.last_generation_time = Some(now.saturating_sub(previous.started));
         }
-        // Leases of the previous generation are closed: their results will count as late.
+        // Leases of the previous generation are closed: their results will count as late. A
+        // worker still holding one active (its candidates had to be copied to others) is put on
+        // probation: one candidate per lease until one comes back whole and in time.
         let open: Vec<LeaseId> = self.leases.keys().copied().collect();
         for id in open {
-            self.close_lease(id);
+            if let Some(lease) = self.close_lease(id)
+                && lease.active
+                && let Some(w) = self.workers.get_mut(&lease.worker)
+            {
+                w.probation = true;
+            }
         }
         self.overdue.clear();
         self.overdue_items = 0;

@@ -5,12 +5,10 @@
 //! # Layout
 //! - [`dispatcher`]: every decision, as a pure state machine (events in, actions out, time as an
 //!   argument): leases, deadlines, fair shares, the watchdog, what is refused and why.
-//! - [`log_limit`]: log lines rate-limited per reason.
 //! - this module: the thin adapter that turns Zenoh queries and liveliness samples into the
 //!   dispatcher's events and carries out its actions.
 
 pub mod dispatcher;
-pub mod log_limit;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -28,9 +26,9 @@ use worker::bus::payload_bytes;
 
 use crate::evaluator::Evaluator;
 use crate::optimizer::{Candidate, CandidateId};
+use common::log_limit::Level;
 use dispatcher::{Action, BusStatus, Dispatcher, Event, PullId};
 pub use dispatcher::{BusCounters, DispatchSettings, ProblemShape};
-use log_limit::Level;
 
 enum Command {
     Generation { generation: u32, items: Vec<WorkItem>, results: mpsc::UnboundedSender<(u32, Evaluation)> },

@@ -1,7 +1,7 @@
 //! `coordinator bench`: the speed of the simulator and of the optimizer's own work, as tables.
 //! Each figure is the median of several repetitions (this kind of VM drifts by up to 2x).
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};
@@ -26,6 +26,8 @@ enum Part {
     Simulator,
     Optimizer,
     Bus,
+    /// The bus's pure state machine, without Zenoh: cost per pull against the number of workers.
+    Dispatcher,
     All,
 }
 
@@ -133,10 +135,89 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if matches!(args.part, Part::Optimizer | Part::All) {
         bench_optimizer(&args)?;
     }
+    if matches!(args.part, Part::Dispatcher | Part::All) {
+        bench_dispatcher(&args);
+    }
     if matches!(args.part, Part::Bus | Part::All) {
         bench_bus(&args)?;
     }
     Ok(())
+}
+
+/// The dispatcher alone, on a simulated clock: `workers` workers take turns pulling, each handing
+/// back its previous one-candidate lease and getting the next, in a generation large enough never
+/// to run dry. Returns the median over `repeat` rounds of the time per pull, s.
+fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f64 {
+    use crate::bus::dispatcher::{Action, DispatchSettings, Dispatcher, Event, ProblemShape, PullId};
+    use common::protocol::{PullRequest, ResultBatch, ResultItem};
+    use rand::SeedableRng;
+    let shape = ProblemShape { n_vars: 2, n_objectives: 2, n_constraints: 0 };
+    // One candidate per lease, so that every pull does the same work whatever the worker count.
+    let settings = DispatchSettings { target_lease_time: Duration::from_nanos(1), ..DispatchSettings::default() };
+    let mut times = Vec::new();
+    for _ in 0..repeat.max(1) {
+        let mut d =
+            Dispatcher::new("bench".into(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
+        let mut out = Vec::new();
+        let mut now = Duration::ZERO;
+        let names: Vec<String> = (0..workers).map(|i| format!("worker-{i}")).collect();
+        for name in &names {
+            d.handle(now, Event::WorkerAppeared { name: name.clone() }, &mut out);
+        }
+        let n_items = (pulls + 2 * workers) as u32;
+        let items = (0..n_items).map(|i| common::protocol::WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
+        d.handle(now, Event::Generation { generation: 1, items: items.collect() }, &mut out);
+        let mut carry: Vec<Option<ResultBatch>> = vec![None; workers];
+        let mut spent = Duration::ZERO;
+        // One warm-up round, so every worker holds a lease; then the measured pulls.
+        for k in 0..workers + pulls {
+            let w = k % workers;
+            let request = PullRequest {
+                worker: names[w].clone(),
+                threads: 1,
+                problem_digest: 1,
+                seconds_per_candidate: 1e-4,
+                results: carry[w].take(),
+            };
+            out.clear();
+            now += Duration::from_micros(10);
+            let event = Event::Pull { pull: PullId(k as u64), message: Ok(common::protocol::Message::Pull(request)) };
+            let start = Instant::now();
+            d.handle(now, event, &mut out);
+            if k >= workers {
+                spent += start.elapsed();
+            }
+            for action in out.drain(..) {
+                if let Action::Reply { message: common::protocol::Message::Lease(l), .. } = action {
+                    let items = l.items.iter().map(|i| ResultItem {
+                        generation: i.generation,
+                        index: i.index,
+                        evaluation: Ok(Scores { objectives: vec![0.0, 1.0], constraints: vec![] }),
+                    });
+                    carry[w] = Some(ResultBatch { lease: l.lease, items: items.collect() });
+                }
+            }
+        }
+        times.push(spent.as_secs_f64() / pulls as f64);
+    }
+    median(times)
+}
+
+fn bench_dispatcher(args: &BenchArgs) {
+    let pulls = 200_000;
+    println!(
+        "dispatcher: the bus's state machine alone (no Zenoh), {pulls} pulls each handing back one result and taking one candidate, median of {}",
+        args.repeat
+    );
+    println!("| workers | us per pull | against 10 workers | log(workers) / log(10) |");
+    println!("|---|---|---|---|");
+    let mut base = None;
+    for workers in [10, 100, 1_000, 10_000] {
+        let seconds = dispatcher_seconds_per_pull(workers, pulls, args.repeat);
+        let ratio = seconds / *base.get_or_insert(seconds);
+        let bound = (workers as f64).ln() / 10f64.ln();
+        println!("| {workers} | {:.2} | {ratio:.2}x | {bound:.0}x |", 1e6 * seconds);
+    }
 }
 
 /// Candidates of one generation for a problem, with deterministic positions.

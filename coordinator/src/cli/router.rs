@@ -26,6 +26,8 @@ pub fn router_config(listen: &[String], zenoh_config: Option<&std::path::Path>) 
     set(&mut config, "mode", "\"router\"")?;
     set(&mut config, "listen/endpoints", &serde_json::to_string(listen)?)?;
     set(&mut config, "scouting/multicast/enabled", "false")?;
+    // Messages over the protocol's limit are dropped here, before they are reassembled.
+    set(&mut config, "transport/link/rx/max_message_size", &common::protocol::ZENOH_MAX_MESSAGE_BYTES.to_string())?;
     Ok(config)
 }
 
