@@ -12,7 +12,8 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use crate::config::RunConfig;
-use crate::run::{RunState, write_atomically};
+use crate::files::write_atomically;
+use crate::run::RunState;
 
 const MAGIC: u64 = 0x5355_5350_434b_5054; // "SUSPCKPT"
 const FORMAT: u32 = 1;

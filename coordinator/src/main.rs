@@ -1,15 +1,41 @@
-//! The coordinator binary: simulates one design, runs and benchmarks the optimisation.
+//! The coordinator binary: parses the command line, installs Ctrl-C for studies, runs the
+//! command and turns its outcome into an exit status (130 for a study stopped by Ctrl-C).
 
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::Parser;
 
+use coordinator::cli::{Cli, Outcome, run};
+
+/// Sets the returned flag on the first Ctrl-C; a second one exits at once.
+fn stop_on_interrupt() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
+        rt.block_on(async {
+            while tokio::signal::ctrl_c().await.is_ok() {
+                if f.swap(true, Ordering::SeqCst) {
+                    eprintln!("second interrupt: exiting without writing results");
+                    std::process::exit(130);
+                }
+                eprintln!("interrupt: finishing this generation, then writing the current front and report");
+            }
+        });
+    });
+    flag
+}
+
 fn main() -> ExitCode {
-    let args = coordinator::cli::Cli::parse();
+    let cli = Cli::parse();
     // In the in-process mode the bus's comings and goings are noise next to the progress bar.
-    worker::bus::init_logging_at(if args.is_local_run() { "warn" } else { "info" });
-    match coordinator::cli::run(args) {
-        Ok(()) => ExitCode::SUCCESS,
+    worker::bus::init_logging_at(if cli.is_local_run() { "warn" } else { "info" });
+    let stop = if cli.is_study() { stop_on_interrupt() } else { Arc::new(AtomicBool::new(false)) };
+    match run(cli, &stop) {
+        Ok(Outcome::Done) => ExitCode::SUCCESS,
+        Ok(Outcome::Stopped) => ExitCode::from(130),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -7,6 +7,8 @@ use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::files::write_atomically_with;
+
 /// One labelled series of (x, y) points.
 pub struct Series {
     pub label: String,
@@ -110,9 +112,10 @@ pub fn save(stem: &Path, charts: &[Chart], columns: usize) -> Result<()> {
     register_font();
     let rows = charts.len().div_ceil(columns) as u32;
     let size = (640 * columns as u32, 440 * rows);
-    let svg = stem.with_extension("svg");
-    draw_grid(SVGBackend::new(&svg, size).into_drawing_area(), charts, columns)?;
-    let png = stem.with_extension("png");
-    draw_grid(BitMapBackend::new(&png, size).into_drawing_area(), charts, columns)?;
-    Ok(())
+    write_atomically_with(&stem.with_extension("svg"), |tmp| {
+        draw_grid(SVGBackend::new(tmp, size).into_drawing_area(), charts, columns)
+    })?;
+    write_atomically_with(&stem.with_extension("png"), |tmp| {
+        draw_grid(BitMapBackend::new(tmp, size).into_drawing_area(), charts, columns)
+    })
 }

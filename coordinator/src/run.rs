@@ -1,12 +1,10 @@
-//! The run loop: ask the optimizer, evaluate, tell, record history; and the result files.
+//! The run loop: ask the optimizer, evaluate, tell, record the history; what a run leaves behind.
+//! (Its files are written by [`crate::report::files`].)
 
-use std::io::Write;
-use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use serde::{Deserialize, Serialize};
-use serde_json::{Map, Value, json};
 
 use common::problems::Problem;
 
@@ -155,104 +153,4 @@ pub fn optimise_from(
     let transport = evaluator.report();
     let RunState { optimizer, history, normalisation, .. } = state;
     Ok(RunOutcome { optimizer, history, normalisation, transport, stopped })
-}
-
-/// The final front, sorted by the first objective (then the rest), for stable files.
-fn sorted_front(outcome: &RunOutcome) -> Vec<&Individual> {
-    let mut front = outcome.optimizer.front();
-    front.sort_by(|a, b| {
-        a.objectives
-            .iter()
-            .zip(&b.objectives)
-            .map(|(x, y)| x.total_cmp(y))
-            .chain(a.x.iter().zip(&b.x).map(|(x, y)| x.total_cmp(y)))
-            .find(|o| o.is_ne())
-            .unwrap_or(std::cmp::Ordering::Equal)
-    });
-    front
-}
-
-/// Writes `front.csv`, `front.json` and `history.csv` into `dir`.
-/// Floats are printed in the shortest form that reads back to the same bits.
-pub fn write_results(dir: &Path, problem: &dyn Problem, outcome: &RunOutcome) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output directory {}", dir.display()))?;
-    let (vars, objs, cons) = (problem.variable_names(), problem.objective_names(), problem.constraint_names());
-    let front = sorted_front(outcome);
-
-    let mut csv = String::new();
-    csv.push_str(&vars.iter().chain(&objs).chain(&cons).cloned().collect::<Vec<_>>().join(","));
-    csv.push('\n');
-    for p in &front {
-        let row: Vec<String> = p.x.iter().chain(&p.objectives).chain(&p.constraints).map(|v| v.to_string()).collect();
-        csv.push_str(&row.join(","));
-        csv.push('\n');
-    }
-    write_atomically(&dir.join("front.csv"), csv.as_bytes())?;
-
-    let named = |names: &[String], values: &[f64]| -> Map<String, Value> {
-        names.iter().cloned().zip(values.iter().map(|v| json!(v))).collect()
-    };
-    let designs: Vec<Value> = front
-        .iter()
-        .map(|p| {
-            json!({
-                "variables": named(&vars, &p.x),
-                "objectives": named(&objs, &p.objectives),
-                "constraints": named(&cons, &p.constraints),
-            })
-        })
-        .collect();
-    let params = outcome.optimizer.params();
-    let document = json!({
-        "problem": problem.id(),
-        "seed": params.seed,
-        "pop_size": params.pop_size,
-        "generations": outcome.optimizer.generation(),
-        "stopped_early": outcome.stopped,
-        "evaluations": outcome.optimizer.evaluations(),
-        "failed_evaluations": outcome.optimizer.failures(),
-        "hypervolume_normalisation": outcome.normalisation,
-        "transport": outcome.transport,
-        "variables": vars,
-        "objectives": objs,
-        "constraints": cons,
-        "front": designs,
-    });
-    write_atomically(&dir.join("front.json"), serde_json::to_string_pretty(&document)?.as_bytes())?;
-
-    let mut history = String::from("generation,evaluations,hypervolume,n_feasible,elapsed_s\n");
-    for h in &outcome.history {
-        history.push_str(&format!(
-            "{},{},{},{},{:.6}\n",
-            h.generation, h.evaluations, h.hypervolume, h.n_feasible, h.elapsed_s
-        ));
-    }
-    write_atomically(&dir.join("history.csv"), history.as_bytes())
-}
-
-/// Writes a file by renaming a complete temporary file over it, so readers never see half a file.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    let mut file = std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
-    file.write_all(bytes)?;
-    file.sync_all()?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// Writes time histories as CSV: `t_s` and one column per output channel, with units.
-pub fn write_trace(path: &Path, trace: &common::simulate::Trace) -> std::io::Result<()> {
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-    write!(out, "t_s")?;
-    for name in common::simulate::channel::NAMES {
-        write!(out, ",{name}")?;
-    }
-    writeln!(out)?;
-    for (t, row) in trace.t_s.iter().zip(&trace.channels) {
-        write!(out, "{t}")?;
-        for v in row {
-            write!(out, ",{v}")?;
-        }
-        writeln!(out)?;
-    }
-    out.flush()
 }

@@ -5,6 +5,8 @@ mod router;
 pub mod run;
 pub mod simulate;
 
+use std::sync::atomic::AtomicBool;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
@@ -39,14 +41,29 @@ impl Cli {
             _ => false,
         }
     }
+
+    /// A study (`run` or `resume`): Ctrl-C asks it to stop after the generation under way.
+    pub fn is_study(&self) -> bool {
+        matches!(self.command, Command::Run(_) | Command::Resume(_))
+    }
 }
 
-pub fn run(cli: Cli) -> Result<()> {
+/// How a command ended, when it did not fail.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    Done,
+    /// A study stopped early on request; its current results were written.
+    Stopped,
+}
+
+/// Runs the command; `stop` is set (by the binary, on Ctrl-C) to stop a study early.
+pub fn run(cli: Cli, stop: &AtomicBool) -> Result<Outcome> {
+    let done = |r: Result<()>| r.map(|()| Outcome::Done);
     match cli.command {
-        Command::Simulate(args) => simulate::run(args),
-        Command::Bench(args) => bench::run(args),
-        Command::Run(args) => run::run(*args),
-        Command::Router(args) => router::run(args),
-        Command::Resume(args) => run::resume(args),
+        Command::Simulate(args) => done(simulate::run(args)),
+        Command::Bench(args) => done(bench::run(args)),
+        Command::Run(args) => run::run(*args, stop),
+        Command::Router(args) => done(router::run(args)),
+        Command::Resume(args) => run::resume(args, stop),
     }
 }

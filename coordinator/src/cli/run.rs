@@ -2,6 +2,7 @@
 //! configuration, which the study then follows.
 
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
 
 use anyhow::Result;
 use clap::Args;
@@ -9,8 +10,9 @@ use clap::Args;
 use common::metrics::{ConstraintSpec, Metric};
 use worker::bus::BusArgs;
 
+use super::Outcome;
 use crate::config::{Pick, ScenarioFlags, load_config};
-use crate::study::run_study;
+use crate::study::{StudyEnd, run_study};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -225,11 +227,19 @@ fn parse_constraints(items: &[String]) -> Result<Vec<ConstraintSpec>> {
         .collect()
 }
 
-pub fn run(args: RunArgs) -> Result<()> {
+/// What a study's end means for the command.
+fn outcome(end: StudyEnd) -> Outcome {
+    match end {
+        StudyEnd::Finished => Outcome::Done,
+        StudyEnd::Stopped => Outcome::Stopped,
+    }
+}
+
+pub fn run(args: RunArgs, stop: &AtomicBool) -> Result<Outcome> {
     let mut config = effective_config(&args)?;
     if args.print_config {
         print!("{}", toml::to_string(&config)?);
-        return Ok(());
+        return Ok(Outcome::Done);
     }
     // Refuse bad settings before anything is created or written.
     config.optimizer.validate().map_err(anyhow::Error::msg)?;
@@ -238,16 +248,13 @@ pub fn run(args: RunArgs) -> Result<()> {
         "give two or more objectives (got {})",
         config.objectives.objectives.len()
     );
-    crate::study::jobs(&config)?;
+    crate::jobs::jobs(&config)?;
     // Absolute paths, so that `coordinator resume` works from any directory.
     config.output.dir = std::path::absolute(&config.output.dir)?;
     if let Some(dir) = &config.output.checkpoint {
         config.output.checkpoint = Some(std::path::absolute(dir)?);
     }
-    if run_study(&config, None, args.quiet)? {
-        std::process::exit(130);
-    }
-    Ok(())
+    run_study(&config, None, args.quiet, stop).map(outcome)
 }
 
 #[derive(Args, Debug)]
@@ -259,10 +266,10 @@ pub struct ResumeArgs {
     quiet: bool,
 }
 
-pub fn resume(args: ResumeArgs) -> Result<()> {
+pub fn resume(args: ResumeArgs, stop: &AtomicBool) -> Result<Outcome> {
     let checkpoint = crate::checkpoint::load(&args.dir)?;
     let config = checkpoint.config.clone();
-    let jobs = crate::study::jobs(&config)?;
+    let jobs = crate::jobs::jobs(&config)?;
     anyhow::ensure!(
         checkpoint.job <= jobs.len(),
         "checkpoint {} names job {} of a study with {} jobs",
@@ -287,8 +294,5 @@ pub fn resume(args: ResumeArgs) -> Result<()> {
             checkpoint.state.optimizer.generation()
         );
     }
-    if run_study(&config, Some(checkpoint), args.quiet)? {
-        std::process::exit(130);
-    }
-    Ok(())
+    run_study(&config, Some(checkpoint), args.quiet, stop).map(outcome)
 }

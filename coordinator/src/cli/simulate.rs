@@ -4,14 +4,14 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use serde_json::{Map, Value, json};
 
 use common::design::{DesignSpace, SuspensionKind};
-use common::metrics::{ConstraintSpec, Metric};
 use common::model::N_STATE;
-use common::simulate::{Response, check_integrator, simulate_traced};
+use common::simulate::{check_integrator, simulate_traced};
 
 use crate::config::{ScenarioFlags, load_config};
+use crate::report::files::write_trace;
+use crate::report::summary::DesignSummary;
 
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
@@ -42,20 +42,10 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     let prepared = scenario.prepare().map_err(anyhow::Error::msg)?;
     let (response, trace) = simulate_traced(&prepared, kind, &design, &[0.0; N_STATE]);
     if let Some(path) = &args.trace {
-        crate::run::write_trace(path, &trace).with_context(|| format!("cannot write trace {}", path.display()))?;
+        write_trace(path, &trace).with_context(|| format!("cannot write trace {}", path.display()))?;
     }
     // The objectives and constraints of the config file (the paper's by default); every metric too.
-    let report = report_json(&response, &config.objectives.objectives, &config.objectives.constraints);
-    println!("{}", serde_json::to_string_pretty(&report)?);
+    let summary = DesignSummary::new(&response, &config.objectives.objectives, &config.objectives.constraints);
+    println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
-}
-
-/// `{"objectives": {..}, "constraints": {..}, "metrics": {..}}` for one response.
-pub fn report_json(response: &Response, objectives: &[Metric], constraints: &[ConstraintSpec]) -> Value {
-    let objectives: Map<String, Value> =
-        objectives.iter().map(|m| (m.name().to_string(), json!(m.value(response)))).collect();
-    let constraints: Map<String, Value> =
-        constraints.iter().map(|c| (c.name.clone(), json!(c.value(response)))).collect();
-    let metrics: Map<String, Value> = Metric::all().map(|m| (m.name().to_string(), json!(m.value(response)))).collect();
-    json!({ "objectives": objectives, "constraints": constraints, "metrics": metrics })
 }

@@ -1,0 +1,175 @@
+//! `report.md`: the chosen designs beside the paper's numbers, reductions against passive, the
+//! designs' values, the robust comparison on held-out roads, and where the figures are.
+
+use std::fmt::Write;
+
+use anyhow::Result;
+
+use common::design::SuspensionKind;
+
+use super::Chosen;
+use crate::config::{Pick, RunConfig};
+use crate::jobs::problem_spec;
+
+/// The paper's chosen designs (its Table 3), passive, active, semi-active.
+pub(super) const PAPER_SEAT: [f64; 3] = [3.06, 1.08, 1.2];
+pub(super) const PAPER_ROLL: [f64; 3] = [0.13, 0.06, 0.05];
+pub(super) const PAPER_SEAT_REDUCTION: [&str; 3] = ["-", "65 %", "61 %"];
+pub(super) const PAPER_ROLL_REDUCTION: [&str; 3] = ["-", "52 %", "55 %"];
+
+pub(super) fn suspension_report(config: &RunConfig, chosen: &[Chosen]) -> String {
+    let mut r = String::new();
+    let o = &config.optimizer;
+    let _ = writeln!(r, "# Suspension study\n");
+    let _ = writeln!(
+        r,
+        "NSGA-II, population {}, {} generations ({} evaluations per suspension), seed {}; road `{}` at {} m/s, {} s at dt = {} s. \
+         The full configuration is in `config.toml`.\n",
+        o.pop_size,
+        o.generations,
+        o.pop_size * o.generations,
+        o.seed,
+        config.road.name,
+        config.road.speed_mps,
+        config.simulation.t_end_s,
+        config.simulation.dt_s
+    );
+    let _ = writeln!(
+        r,
+        "**Our road is not the paper's.** The paper's double-bump road (its Figure 2) is not published; \
+         this study uses a documented reconstruction (R1: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m \
+         and under the right wheels at 60 m), and the paper's equations corrected for their sign and index errors. \
+         Our numbers therefore differ from the paper's; both are shown side by side.\n"
+    );
+    let _ = writeln!(r, "## Chosen designs compared with the paper\n");
+    let _ = writeln!(
+        r,
+        "The chosen design of each front is its **{}** (knee: the member farthest from the straight line through the \
+         front's two extreme designs, with both objectives scaled to [0, 1] over the front).\n",
+        match config.output.pick {
+            Pick::Knee => "knee",
+            Pick::MinSeat => "lowest peak seat acceleration",
+            Pick::MinRoll => "lowest peak roll",
+        }
+    );
+    let _ = writeln!(
+        r,
+        "| suspension | peak seat acc. (m/s²) | paper | peak roll (rad) | paper | seat reduction vs passive | paper | roll reduction vs passive | paper |"
+    );
+    let _ = writeln!(r, "|---|---|---|---|---|---|---|---|---|");
+    let passive = chosen.iter().find(|c| c.kind == SuspensionKind::Passive);
+    for c in chosen {
+        let i = SuspensionKind::ALL.iter().position(|k| *k == c.kind).expect("a kind");
+        let reduction = |k: usize| match passive {
+            Some(p) if c.kind != SuspensionKind::Passive => {
+                format!("{:.0} %", 100.0 * (1.0 - c.objectives[k] / p.objectives[k]))
+            }
+            _ => "-".into(),
+        };
+        let _ = writeln!(
+            r,
+            "| {} | {:.3} | {} | {:.4} | {} | {} | {} | {} | {} |",
+            c.kind,
+            c.objectives[0],
+            PAPER_SEAT[i],
+            c.objectives[1],
+            PAPER_ROLL[i],
+            reduction(0),
+            PAPER_SEAT_REDUCTION[i],
+            reduction(1),
+            PAPER_ROLL_REDUCTION[i]
+        );
+    }
+    let _ = writeln!(r, "\n## The chosen designs\n");
+    let mut header = "| variable |".to_string();
+    let mut rule = "|---|".to_string();
+    for c in chosen {
+        let _ = write!(header, " {} |", c.kind);
+        rule.push_str("---|");
+    }
+    let _ = writeln!(r, "{header}\n{rule}");
+    for (v, (name, _)) in chosen[0].variables.iter().enumerate() {
+        let mut row = format!("| {name} |");
+        for c in chosen {
+            let value = c.variables.iter().find(|(n, _)| n == name).map(|(_, x)| *x);
+            let _ = write!(row, " {} |", value.map_or("-".into(), |x| format!("{x:.4}")));
+        }
+        let _ = v;
+        let _ = writeln!(r, "{row}");
+    }
+    let names: Vec<&str> = config.objectives.constraints.iter().map(|c| c.name.as_str()).collect();
+    for (k, name) in names.iter().enumerate() {
+        let mut row = format!("| constraint {name} (<= 0) |");
+        for c in chosen {
+            let _ = write!(row, " {:.4} |", c.constraints.get(k).copied().unwrap_or(f64::NAN));
+        }
+        let _ = writeln!(r, "{row}");
+    }
+    let mut sizes = "| designs on the front |".to_string();
+    for c in chosen {
+        let _ = write!(sizes, " {} |", c.front_objectives.len());
+    }
+    let _ = writeln!(r, "{sizes}");
+    let _ = writeln!(r, "\n## Figures\n");
+    let _ = writeln!(
+        r,
+        "- Pareto fronts, overlaid: ![fronts](fronts.svg) (`fronts.png`); one per kind: `front-<kind>.svg`."
+    );
+    let _ = writeln!(r, "- Time responses of the chosen designs: ![responses](responses.svg) (`responses.png`).");
+    let _ = writeln!(r, "- Hypervolume against evaluations: ![hypervolume](hypervolume.svg).");
+    let _ = writeln!(
+        r,
+        "\nPer kind, `front.csv`/`front.json` hold the front, `history.csv` the history, `chosen.json` and `response.csv` the chosen design and its time response."
+    );
+    r
+}
+
+/// The report's comparison of each kind's paper optimum with its robust optimum on roads
+/// neither was tuned on.
+pub(super) fn robust_section(config: &RunConfig, chosen: &[Chosen], robust: &[Chosen]) -> Result<String> {
+    let mut r = String::new();
+    let names: Vec<String> = config.objectives.objectives.iter().map(|m| m.name().to_string()).collect();
+    let _ = writeln!(r, "\n## Robust designs on roads neither was tuned on\n");
+    let aggregate = match config.robust.aggregate {
+        Some(common::problems::Aggregate::Mean) => "mean",
+        _ => "worst case",
+    };
+    let _ = writeln!(
+        r,
+        "Each kind was also optimised over its road plus {} ({aggregate} of each objective over the roads; constraints on every road). Both chosen designs are scored here on {}.\n",
+        config.robust.roads.join(", "),
+        config.robust.held_out.join(", ")
+    );
+    let header: String = names.iter().map(|n| format!(" paper's design: {n} | robust design: {n} |")).collect();
+    let _ = writeln!(r, "| suspension | road |{header}");
+    let _ = writeln!(r, "|---|---|{}", "---|---|".repeat(names.len()));
+    for paper in chosen {
+        let Some(rob) = robust.iter().find(|c| c.kind == paper.kind) else { continue };
+        let mut worst = [vec![f64::NEG_INFINITY; names.len()], vec![f64::NEG_INFINITY; names.len()]];
+        for road in &config.robust.held_out {
+            let mut cfg = config.clone();
+            cfg.road.name = road.clone();
+            let problem = problem_spec(&cfg, Some(paper.kind), false)?.build().map_err(anyhow::Error::msg)?;
+            let scores = problem.evaluate_batch(&[paper.x.clone(), rob.x.clone()]);
+            let mut row = format!("| {} | {road} |", paper.kind);
+            let values: Vec<Vec<f64>> = scores
+                .iter()
+                .map(|s| s.as_ref().map(|s| s.objectives.clone()).unwrap_or(vec![f64::NAN; names.len()]))
+                .collect();
+            for k in 0..names.len() {
+                let _ = write!(row, " {:.4} | {:.4} |", values[0][k], values[1][k]);
+                for d in 0..2 {
+                    worst[d][k] = worst[d][k].max(values[d][k]);
+                }
+            }
+            let _ = writeln!(r, "{row}");
+        }
+        let mut row = format!("| {} | **worst of these** |", paper.kind);
+        for (paper_worst, robust_worst) in worst[0].iter().zip(&worst[1]) {
+            let _ = write!(row, " **{paper_worst:.4}** | **{robust_worst:.4}** |");
+        }
+        let _ = writeln!(r, "{row}");
+    }
+    let _ = writeln!(r, "\nThe robust runs' files are in `<kind>-robust/`.");
+    Ok(r)
+}
