@@ -12,12 +12,14 @@
 //! - [`log_limit`]: log lines rate-limited per reason, for both ends of the bus (pure: the caller
 //!   passes the time).
 //! - [`problems`]: the `Problem` trait, the suspension problem and the benchmarks (ZDT, BNH, OSY).
+//! - [`parallel`]: a batch of designs evaluated on several threads (`--direct` and the workers).
 
 pub mod comfort;
 pub mod design;
 pub mod log_limit;
 pub mod metrics;
 pub mod model;
+pub mod parallel;
 pub mod problems;
 pub mod protocol;
 pub mod road;

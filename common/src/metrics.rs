@@ -78,10 +78,7 @@ impl Metric {
     }
 
     pub fn value(self, response: &Response) -> f64 {
-        // NaN-propagating max: a failed run must not look feasible.
-        let largest = |values: &mut dyn Iterator<Item = f64>| {
-            values.fold(f64::NEG_INFINITY, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
-        };
+        let largest = |values: &mut dyn Iterator<Item = f64>| max_or_nan(values);
         let sum = |i: usize| response.sums.map_or(f64::NAN, |s| s[i]);
         let rms = |i: usize| (sum(i) / response.samples as f64).sqrt();
         match TABLE[self.0].2 {
@@ -133,4 +130,10 @@ impl ConstraintSpec {
     pub fn value(&self, response: &Response) -> f64 {
         self.metric.value(response) - self.limit
     }
+}
+
+/// The largest value, or NaN if any is NaN: a failed simulation must never look feasible (nor
+/// the best of several roads).
+pub fn max_or_nan(values: impl Iterator<Item = f64>) -> f64 {
+    values.fold(f64::NEG_INFINITY, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
 }

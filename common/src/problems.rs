@@ -327,9 +327,7 @@ impl Problem for SuspensionProblem {
         let n_roads = per_road.len() as f64;
         let combine = |values: &mut dyn Iterator<Item = f64>, aggregate: Aggregate| match aggregate {
             // NaN-propagating: a road on which the simulation failed fails the design.
-            Aggregate::Worst => {
-                values.fold(f64::NEG_INFINITY, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
-            }
+            Aggregate::Worst => crate::metrics::max_or_nan(values),
             Aggregate::Mean => values.sum::<f64>() / n_roads,
         };
         let mut next = 0;

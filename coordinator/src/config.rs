@@ -6,6 +6,9 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use common::design::DesignSpaceConfig;
+use worker::session::BusOptions;
+
+use crate::bus::DispatchSettings;
 use common::road::{PRESETS, RoadProfile};
 use common::simulate::{Scenario, SimSettings};
 use common::vehicle::VehicleParams;
@@ -154,43 +157,78 @@ impl Default for RobustConfig {
     }
 }
 
-/// Where evaluations run (the `[transport]` table).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+/// Where evaluations run: the `[transport]` table of a config file, and the same options as flags
+/// of `coordinator run` (a flag given overrides the file: [`TransportConfig::over`]).
+#[derive(clap::Args, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct TransportConfig {
-    /// Routers to connect to as a client; empty with `listen` empty is the in-process mode.
-    pub connect: Vec<String>,
-    /// Endpoints to listen on as a peer.
-    pub listen: Vec<String>,
-    /// A Zenoh configuration file (json5).
-    pub zenoh_config: Option<PathBuf>,
-    /// Allow multicast scouting.
-    pub scout: bool,
-    /// Evaluate on this process's threads without Zenoh.
+    /// How to join the bus; empty `connect` and `listen` is the in-process mode.
+    #[command(flatten)]
+    #[serde(flatten)]
+    pub bus: BusOptions,
+    /// Evaluate on this process's threads, without Zenoh.
+    #[arg(long, conflicts_with_all = ["connect", "listen"])]
     pub direct: bool,
-    /// Evaluation threads in this process (0 = one per core).
-    pub threads: usize,
-    /// Shortest lease deadline, ms.
-    pub lease_floor_ms: u64,
-    /// A generation without a result for this long has its leases re-queued (the watchdog);
-    /// absent: ten times the last generation's duration, at least 30 s.
+    /// Evaluation threads in this process (default: one per core).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub threads: Option<usize>,
+    /// Shortest lease deadline, ms (default 2000): a worker that has not answered by then loses
+    /// its lease.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lease_floor_ms: Option<u64>,
+    /// Watchdog: a generation without any result for this long, s, has all its leases re-queued
+    /// (default: ten times the last generation's duration, at least 30 s).
+    #[arg(long, value_parser = positive_seconds)]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub stall_timeout_s: Option<f64>,
-    /// Workers the coordinator tracks at once; more tokens are ignored (and counted).
-    pub max_workers: usize,
+    /// Workers the coordinator tracks at once (default 16384); more tokens wait for room.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_workers: Option<usize>,
+    /// Keys of the table this program does not know: refused when the file is read.
+    #[arg(skip)]
+    #[serde(flatten, skip_serializing)]
+    pub unknown: std::collections::BTreeMap<String, toml::Value>,
 }
 
-impl Default for TransportConfig {
-    fn default() -> Self {
-        Self {
-            connect: vec![],
-            listen: vec![],
-            zenoh_config: None,
-            scout: false,
-            direct: false,
-            threads: 0,
-            lease_floor_ms: 2000,
-            stall_timeout_s: None,
-            max_workers: 16_384,
+/// A finite number of seconds above zero.
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1e6 => Ok(v),
+        _ => Err(format!("`{text}` is not a number of seconds above 0 (at most 1e6)")),
+    }
+}
+
+impl TransportConfig {
+    /// These options (flags) over `file`'s: each given here wins.
+    pub fn over(&self, file: &TransportConfig) -> TransportConfig {
+        TransportConfig {
+            bus: self.bus.over(&file.bus),
+            direct: self.direct || file.direct,
+            threads: self.threads.or(file.threads),
+            lease_floor_ms: self.lease_floor_ms.or(file.lease_floor_ms),
+            stall_timeout_s: self.stall_timeout_s.or(file.stall_timeout_s),
+            max_workers: self.max_workers.or(file.max_workers),
+            unknown: file.unknown.clone(),
+        }
+    }
+
+    /// Evaluation threads in this process (0: one per core).
+    pub fn threads(&self) -> usize {
+        self.threads.unwrap_or(0)
+    }
+
+    /// The dispatcher's settings these options ask for.
+    pub fn dispatch_settings(&self) -> DispatchSettings {
+        let defaults = DispatchSettings::default();
+        DispatchSettings {
+            lease_floor: self.lease_floor_ms.map_or(defaults.lease_floor, std::time::Duration::from_millis),
+            stall_timeout: self.stall_timeout_s.map(std::time::Duration::from_secs_f64),
+            max_workers: self.max_workers.unwrap_or(defaults.max_workers),
+            client_of_router: !self.bus.connect.is_empty(),
+            ..defaults
         }
     }
 }
@@ -256,6 +294,9 @@ pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Res
 impl RunConfig {
     pub fn load(path: &Path) -> Result<Self> {
         let mut config: RunConfig = read_toml(path, "config file")?;
+        if let Some(key) = config.transport.unknown.keys().next() {
+            bail!("config file {}: unknown key `{key}` in [transport]", path.display());
+        }
         config.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         Ok(config)
     }

@@ -1,20 +1,19 @@
 //! The evaluator seam: how a generation's candidates get their results. The run loop does not know
-//! whether they are computed on this machine's threads or by workers across the bus.
+//! whether they are computed on this machine's threads ([`DirectEvaluator`], `--direct`) or by
+//! workers across the bus ([`crate::bus::ZenohEvaluator`]).
+
+use std::sync::Arc;
 
 use anyhow::Result;
 
+use common::parallel::evaluate_in_parallel;
 use common::problems::{Evaluation, Problem};
 
 use crate::optimizer::{Candidate, CandidateId};
 
 /// Evaluates candidates of one generation, reporting each result as it is known, in any order.
 pub trait Evaluator {
-    fn evaluate(
-        &mut self,
-        problem: &dyn Problem,
-        candidates: &[Candidate],
-        report: &mut dyn FnMut(CandidateId, Evaluation),
-    ) -> Result<()>;
+    fn evaluate(&mut self, candidates: &[Candidate], report: &mut dyn FnMut(CandidateId, Evaluation)) -> Result<()>;
 
     /// A line saying where evaluation happens (for logs and reports).
     fn describe(&self) -> String;
@@ -36,9 +35,11 @@ pub trait Evaluator {
     }
 }
 
-/// Evaluates on this process's threads: the batch is split into contiguous chunks, one per thread.
-/// Batches too cheap to be worth a thread (benchmark problems) stay on the calling thread.
-pub struct InProcessEvaluator {
+/// Evaluates on this process's threads, with the engine the workers use
+/// ([`evaluate_in_parallel`]). Batches too cheap to be worth a thread (benchmark problems) stay on
+/// the calling thread.
+pub struct DirectEvaluator {
+    problem: Arc<dyn Problem>,
     threads: usize,
     /// Smoothed wall time of one evaluation, s (None until measured).
     seconds_per_evaluation: Option<f64>,
@@ -47,11 +48,11 @@ pub struct InProcessEvaluator {
 /// Below this much work per extra thread, starting the thread costs more than it saves.
 const MIN_SECONDS_PER_THREAD: f64 = 200e-6;
 
-impl InProcessEvaluator {
+impl DirectEvaluator {
     /// `threads = 0` means one per available core.
-    pub fn new(threads: usize) -> Self {
+    pub fn new(problem: Arc<dyn Problem>, threads: usize) -> Self {
         let threads = if threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { threads };
-        Self { threads, seconds_per_evaluation: None }
+        Self { problem, threads, seconds_per_evaluation: None }
     }
 
     /// Threads worth using for `n` evaluations, from the measured cost of earlier ones.
@@ -63,46 +64,24 @@ impl InProcessEvaluator {
     }
 }
 
-impl Evaluator for InProcessEvaluator {
-    fn evaluate(
-        &mut self,
-        problem: &dyn Problem,
-        candidates: &[Candidate],
-        report: &mut dyn FnMut(CandidateId, Evaluation),
-    ) -> Result<()> {
+impl Evaluator for DirectEvaluator {
+    fn evaluate(&mut self, candidates: &[Candidate], report: &mut dyn FnMut(CandidateId, Evaluation)) -> Result<()> {
         let start = std::time::Instant::now();
         let threads = self.threads_for(candidates.len());
-        // Chunks of whole SIMD lane groups keep every thread's simulator batches full.
-        let lanes = common::simulate::LANES;
-        let chunk = candidates.len().div_ceil(threads).div_ceil(lanes).max(1) * lanes;
-        let evaluate = |part: &[Candidate]| {
-            let xs: Vec<Vec<f64>> = part.iter().map(|c| c.x.clone()).collect();
-            problem.evaluate_batch(&xs)
-        };
-        let results: Vec<Vec<Evaluation>> = if threads == 1 {
-            vec![evaluate(candidates)]
-        } else {
-            std::thread::scope(|scope| {
-                let handles: Vec<_> =
-                    candidates.chunks(chunk).map(|part| scope.spawn(move || evaluate(part))).collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().unwrap_or_else(|_| vec![Err("the evaluation panicked".to_string()); chunk]))
-                    .collect()
-            })
-        };
+        let xs: Vec<Vec<f64>> = candidates.iter().map(|c| c.x.clone()).collect();
+        let results = evaluate_in_parallel(self.problem.as_ref(), &xs, threads);
         if !candidates.is_empty() {
             let per_evaluation = start.elapsed().as_secs_f64() * threads as f64 / candidates.len() as f64;
             self.seconds_per_evaluation =
                 Some(self.seconds_per_evaluation.map_or(per_evaluation, |t| 0.7 * t + 0.3 * per_evaluation));
         }
-        for (c, r) in candidates.iter().zip(results.into_iter().flatten()) {
+        for (c, r) in candidates.iter().zip(results) {
             report(c.id, r);
         }
         Ok(())
     }
 
     fn describe(&self) -> String {
-        format!("in-process, {} thread(s)", self.threads)
+        format!("direct, {} thread(s)", self.threads)
     }
 }

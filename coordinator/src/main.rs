@@ -31,7 +31,7 @@ fn stop_on_interrupt() -> Arc<AtomicBool> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // In the in-process mode the bus's comings and goings are noise next to the progress bar.
-    worker::bus::init_logging_at(if cli.is_local_run() { "warn" } else { "info" });
+    worker::logging::init_logging_at(if cli.is_local_run() { "warn" } else { "info" });
     let stop = if cli.is_study() { stop_on_interrupt() } else { Arc::new(AtomicBool::new(false)) };
     match run(cli, &stop) {
         Ok(Outcome::Done) => ExitCode::SUCCESS,

@@ -98,7 +98,7 @@ pub fn optimise(
     progress: &mut dyn FnMut(&HistoryRow),
 ) -> Result<RunOutcome> {
     let state = RunState::new(problem, params)?;
-    optimise_from(problem, state, evaluator, &mut |s, _| {
+    optimise_from(state, evaluator, &mut |s, _| {
         progress(s.history.last().expect("a generation was recorded"));
         Ok(true)
     })
@@ -108,7 +108,6 @@ pub fn optimise(
 /// (it sees the state and the evaluator after every generation: for progress, status,
 /// checkpoints and stopping).
 pub fn optimise_from(
-    problem: &dyn Problem,
     mut state: RunState,
     evaluator: &mut dyn Evaluator,
     after_generation: &mut dyn FnMut(&RunState, &dyn Evaluator) -> Result<bool>,
@@ -120,7 +119,7 @@ pub fn optimise_from(
         let generation = optimizer.generation();
         let candidates = optimizer.ask();
         let mut rejected = Vec::new();
-        evaluator.evaluate(problem, &candidates, &mut |id, evaluation| {
+        evaluator.evaluate(&candidates, &mut |id, evaluation| {
             if let Err(e) = optimizer.tell(id, evaluation) {
                 rejected.push(e);
             }

@@ -2,11 +2,14 @@
 //! [`crate::run`] with progress, the status key, checkpoints and a stop flag set by the caller
 //! (the binary sets it on Ctrl-C); then the report of [`crate::report`] from the files written.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use serde_json::json;
+
+use common::problems::Problem;
 
 use crate::bus::ProblemShape;
 use crate::checkpoint::{self, Checkpoint};
@@ -41,7 +44,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
     };
     let generations = config.optimizer.generations;
     for (j, job) in jobs.iter().enumerate().skip(first_job) {
-        let problem = job.spec.build().map_err(anyhow::Error::msg)?;
+        let problem: Arc<dyn Problem> = Arc::from(job.spec.build().map_err(anyhow::Error::msg)?);
         let state = match resumed.take() {
             Some(s) => s,
             None => RunState::new(problem.as_ref(), config.optimizer.clone())?,
@@ -51,7 +54,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
             n_objectives: problem.objective_names().len(),
             n_constraints: problem.constraint_names().len(),
         };
-        let mut evaluator = make_evaluator(config, &job.spec, shape)?;
+        let mut evaluator = make_evaluator(config, problem.clone(), &job.spec, shape)?;
         if !quiet {
             eprintln!(
                 "run: {} | pop {} | {} generations | seed {} | {}",
@@ -64,7 +67,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
         }
         let progress = Progress::new(job.label(&problem.id()), generations, quiet);
         let started = Instant::now();
-        let outcome = optimise_from(problem.as_ref(), state, evaluator.as_mut(), &mut |s, ev| {
+        let outcome = optimise_from(state, evaluator.as_mut(), &mut |s, ev| {
             progress.update(s, ev.workers(), generations);
             let row = s.history.last().expect("a generation was recorded");
             ev.publish_status(&json!({

@@ -6,41 +6,39 @@ use std::sync::Arc;
 
 use anyhow::Result;
 
-use common::problems::ProblemSpec;
+use common::problems::{Problem, ProblemSpec};
 
-use crate::bus::{DispatchSettings, ProblemShape, ZenohEvaluator, new_run_id};
+use crate::bus::{ProblemShape, ZenohEvaluator, new_run_id};
 use crate::config::RunConfig;
-use crate::evaluator::{Evaluator, InProcessEvaluator};
+use crate::evaluator::{DirectEvaluator, Evaluator};
 
 /// The evaluator the configuration asks for: direct threads, or the bus (in-process worker
 /// when neither `connect` nor `listen` is given).
-pub fn make_evaluator(config: &RunConfig, spec: &ProblemSpec, shape: ProblemShape) -> Result<Box<dyn Evaluator>> {
+pub fn make_evaluator(
+    config: &RunConfig,
+    problem: Arc<dyn Problem>,
+    spec: &ProblemSpec,
+    shape: ProblemShape,
+) -> Result<Box<dyn Evaluator>> {
     let t = &config.transport;
     if t.direct {
-        return Ok(Box::new(InProcessEvaluator::new(t.threads)));
+        return Ok(Box::new(DirectEvaluator::new(problem, t.threads())));
     }
-    let bus = worker::bus::BusArgs {
-        connect: t.connect.clone(),
-        listen: t.listen.clone(),
-        zenoh_config: t.zenoh_config.clone(),
-        scout: t.scout,
-    };
     let runtime = Arc::new(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?);
-    let session = runtime.block_on(bus.open())?;
+    let session = runtime.block_on(t.bus.open())?;
     let run = new_run_id();
-    let settings = DispatchSettings {
-        lease_floor: std::time::Duration::from_millis(t.lease_floor_ms),
-        stall_timeout: t.stall_timeout_s.map(std::time::Duration::from_secs_f64),
-        max_workers: t.max_workers,
-        client_of_router: !t.connect.is_empty(),
-        ..DispatchSettings::default()
-    };
-    let evaluator =
-        ZenohEvaluator::start(runtime.clone(), session.clone(), run.clone(), spec.clone(), shape, settings)?;
-    if bus.is_local() {
+    let evaluator = ZenohEvaluator::start(
+        runtime.clone(),
+        session.clone(),
+        run.clone(),
+        spec.clone(),
+        shape,
+        t.dispatch_settings(),
+    )?;
+    if t.bus.is_local() {
         // The in-process mode: a worker loop on the same session, the same code path as a remote one.
         let options = worker::WorkerOptions {
-            threads: t.threads,
+            threads: t.threads(),
             once: true,
             run: Some(run),
             allow_aborting_problems: true,

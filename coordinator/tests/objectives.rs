@@ -7,7 +7,7 @@ use common::design::SuspensionKind;
 use common::metrics::{ConstraintSpec, Metric};
 use common::problems::{ProblemSpec, SuspensionSpec};
 use common::simulate::{Scenario, SimSettings};
-use coordinator::evaluator::InProcessEvaluator;
+use coordinator::evaluator::DirectEvaluator;
 use coordinator::indicators::hypervolume;
 use coordinator::optimizer::Nsga2Params;
 use coordinator::optimizer::sorting::dominates;
@@ -24,14 +24,14 @@ fn a_three_objective_run_ends_with_a_front_that_dominates_its_first() {
         constraints: ConstraintSpec::paper(),
         robust: None,
     }));
-    let problem = spec.build().unwrap();
+    let problem: std::sync::Arc<dyn common::problems::Problem> = std::sync::Arc::from(spec.build().unwrap());
     let state = RunState::new(
         problem.as_ref(),
         Nsga2Params { pop_size: 32, generations: 25, seed: 4, ..Nsga2Params::default() },
     )
     .unwrap();
     let mut first: Option<Vec<Vec<f64>>> = None;
-    let outcome = optimise_from(problem.as_ref(), state, &mut InProcessEvaluator::new(0), &mut |s, _| {
+    let outcome = optimise_from(state, &mut DirectEvaluator::new(problem.clone(), 0), &mut |s, _| {
         if first.is_none() {
             first = Some(s.optimizer.front().iter().map(|p| p.objectives.clone()).collect());
         }

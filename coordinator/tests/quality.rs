@@ -3,7 +3,7 @@
 //! by that of the dense true front, with the note's normalisations and reference point 1.1.
 
 use common::problems::{Benchmark, Problem};
-use coordinator::evaluator::InProcessEvaluator;
+use coordinator::evaluator::DirectEvaluator;
 use coordinator::indicators::igd;
 use coordinator::optimizer::Nsga2Params;
 use coordinator::run::{HvNormalisation, optimise};
@@ -11,7 +11,8 @@ use coordinator::run::{HvNormalisation, optimise};
 /// Final-front HV / true-front HV for one seed, and the IGD in raw objectives.
 fn run(problem: Benchmark, seed: u64) -> (f64, f64) {
     let params = Nsga2Params { pop_size: 100, generations: 250, seed, ..Nsga2Params::default() };
-    let outcome = optimise(&problem, params, &mut InProcessEvaluator::new(1), &mut |_| {}).unwrap();
+    let outcome =
+        optimise(&problem, params, &mut DirectEvaluator::new(std::sync::Arc::new(problem), 1), &mut |_| {}).unwrap();
     assert_eq!(outcome.optimizer.evaluations(), 25_000);
     let (ideal, nadir) = problem.normalisation().unwrap();
     let norm = HvNormalisation { ideal, nadir };

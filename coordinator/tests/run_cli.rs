@@ -123,3 +123,22 @@ fn bad_settings_are_refused_with_a_clear_message() {
     }
     assert!(!dir.exists(), "nothing is written for a refused run");
 }
+
+#[test]
+fn transport_flags_override_the_file_and_an_unknown_transport_key_is_refused() {
+    let dir = out_dir("transport");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("run.toml");
+    std::fs::write(&file, "[transport]\nthreads = 1\nlease_floor_ms = 900\nconnect = [\"tcp/127.0.0.1:9\"]\n").unwrap();
+    let out = coordinator(&["run", "--config", file.to_str().unwrap(), "--threads", "2", "--print-config"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed: toml::Value = toml::from_str(&String::from_utf8(out.stdout).unwrap()).unwrap();
+    let t = &printed["transport"];
+    assert_eq!(t["threads"].as_integer(), Some(2), "the flag wins");
+    assert_eq!(t["lease_floor_ms"].as_integer(), Some(900), "the file's value stays");
+    assert_eq!(t["connect"].as_array().unwrap()[0].as_str(), Some("tcp/127.0.0.1:9"));
+    std::fs::write(&file, "[transport]\nconect = [\"tcp/127.0.0.1:9\"]\n").unwrap();
+    let out = coordinator(&["run", "--config", file.to_str().unwrap(), "--print-config"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("unknown key `conect` in [transport]"), "{err}");
+}

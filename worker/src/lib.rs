@@ -2,14 +2,17 @@
 //! evaluates them on all its threads and hands the results back with its next pull.
 //!
 //! # Layout
-//! - [`bus`]: opening a Zenoh session from command-line options (shared with the coordinator).
+//! - [`session`]: how a process joins the bus, and the Zenoh configuration made from that
+//!   (shared with the coordinator).
+//! - [`logging`]: log output of both binaries.
 //! - [`serve`]: the worker loop, also run inside the coordinator in the in-process mode.
 //!
 //! A worker keeps no state a run depends on: the only thing it holds is the results of its
 //! current lease until the coordinator acknowledges them. It survives a coordinator that dies (it
 //! goes back to looking for a run) and a router that restarts (Zenoh reconnects; it resends).
 
-pub mod bus;
+pub mod logging;
+pub mod session;
 
 use std::future::Future;
 use std::pin::Pin;
@@ -286,7 +289,7 @@ async fn fetch_meta(session: &zenoh::Session, run: &str, options: &WorkerOptions
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     while let Ok(reply) = replies.recv_async().await {
         match reply.result() {
-            Ok(sample) => match protocol::decode(&bus::payload_bytes(sample.payload())) {
+            Ok(sample) => match protocol::decode(&session::payload_bytes(sample.payload())) {
                 Ok(Message::Meta(meta)) => {
                     if meta.run != run {
                         return Err(RunError::Refused("its meta names another run".into()));
@@ -317,7 +320,7 @@ async fn fetch_meta(session: &zenoh::Session, run: &str, options: &WorkerOptions
             Err(e) => warn!(
                 run = %run,
                 "meta request failed: {}",
-                protocol::printable(&String::from_utf8_lossy(&bus::payload_bytes(e.payload())), 200)
+                protocol::printable(&String::from_utf8_lossy(&session::payload_bytes(e.payload())), 200)
             ),
         }
     }
@@ -343,35 +346,12 @@ fn check_lease(items: &[WorkItem], bounds: &[(f64, f64)]) -> Result<(), String> 
     Ok(())
 }
 
-/// Evaluates a lease on `threads` threads, results in lease order.
+/// Evaluates a lease on `threads` threads with the engine `--direct` uses; results in lease order.
 async fn evaluate(problem: &Arc<dyn Problem>, items: Vec<WorkItem>, threads: usize) -> Vec<ResultItem> {
     let problem = Arc::clone(problem);
     tokio::task::spawn_blocking(move || {
-        let lanes = common::simulate::LANES;
-        let chunk = items.len().div_ceil(threads).div_ceil(lanes).max(1) * lanes;
-        let evaluations: Vec<common::problems::Evaluation> = if chunk >= items.len() {
-            // One chunk: evaluate on this (blocking-pool) thread.
-            problem.evaluate_batch(&items.iter().map(|w| w.x.clone()).collect::<Vec<_>>())
-        } else {
-            std::thread::scope(|scope| {
-                let handles: Vec<_> = items
-                    .chunks(chunk)
-                    .map(|part| {
-                        let problem = &problem;
-                        scope.spawn(move || {
-                            problem.evaluate_batch(&part.iter().map(|w| w.x.clone()).collect::<Vec<_>>())
-                        })
-                    })
-                    .collect();
-                handles
-                    .into_iter()
-                    .zip(items.chunks(chunk))
-                    .flat_map(|(h, part)| {
-                        h.join().unwrap_or_else(|_| vec![Err("the evaluation panicked".into()); part.len()])
-                    })
-                    .collect()
-            })
-        };
+        let xs: Vec<Vec<f64>> = items.iter().map(|w| w.x.clone()).collect();
+        let evaluations = common::parallel::evaluate_in_parallel(problem.as_ref(), &xs, threads);
         items
             .iter()
             .zip(evaluations)
@@ -446,9 +426,9 @@ async fn serve_run(
             } => reply,
         };
         let message = match reply.as_ref().map(|r| r.result()) {
-            Some(Ok(sample)) => protocol::decode(&bus::payload_bytes(sample.payload())),
+            Some(Ok(sample)) => protocol::decode(&session::payload_bytes(sample.payload())),
             Some(Err(e)) => {
-                let text = String::from_utf8_lossy(&bus::payload_bytes(e.payload())).to_string();
+                let text = String::from_utf8_lossy(&session::payload_bytes(e.payload())).to_string();
                 if let Some(reason) = text.strip_prefix("refused: ") {
                     return Err(RunError::Refused(format!(
                         "the coordinator refused it: {}",

@@ -6,14 +6,15 @@ use std::time::Duration;
 use clap::Parser;
 use tracing::{error, info, warn};
 
-use worker::bus::{BusArgs, init_logging};
+use worker::logging::init_logging;
+use worker::session::{BusOptions, Role};
 use worker::{Refused, ServeEnd, WorkerOptions, serve};
 
 #[derive(Parser, Debug)]
 #[command(name = "worker", version, about = "Evaluates suspension designs for a coordinator, over Zenoh")]
 struct Args {
     #[command(flatten)]
-    bus: BusArgs,
+    bus: BusOptions,
     /// Evaluation threads (default: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -53,7 +54,7 @@ async fn main_async(args: Args) -> ExitCode {
         ..Default::default()
     };
     // A bad configuration is fatal; an unreachable router is retried: workers may start first.
-    let config = match args.bus.config() {
+    let config = match args.bus.zenoh_config(Role::ClientOrPeer) {
         Ok(c) => c,
         Err(e) => {
             error!("{e:#}");

@@ -20,9 +20,9 @@ use tracing::{info, warn};
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
-use common::problems::{Evaluation, Problem, ProblemSpec};
+use common::problems::{Evaluation, ProblemSpec};
 use common::protocol::{self, Message, RunMeta, WorkItem, keys};
-use worker::bus::payload_bytes;
+use worker::session::payload_bytes;
 
 use crate::evaluator::Evaluator;
 use crate::optimizer::{Candidate, CandidateId};
@@ -131,12 +131,7 @@ impl ZenohEvaluator {
 }
 
 impl Evaluator for ZenohEvaluator {
-    fn evaluate(
-        &mut self,
-        _problem: &dyn Problem,
-        candidates: &[Candidate],
-        report: &mut dyn FnMut(CandidateId, Evaluation),
-    ) -> Result<()> {
+    fn evaluate(&mut self, candidates: &[Candidate], report: &mut dyn FnMut(CandidateId, Evaluation)) -> Result<()> {
         let Some(first) = candidates.first() else { return Ok(()) };
         let generation = first.id.generation;
         let (tx, mut rx) = mpsc::unbounded_channel();

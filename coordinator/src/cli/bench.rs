@@ -1,6 +1,7 @@
 //! `coordinator bench`: the speed of the simulator and of the optimizer's own work, as tables.
 //! Each figure is the median of several repetitions (this kind of VM drifts by up to 2x).
 
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
@@ -11,11 +12,12 @@ use common::design::{DesignSpace, SuspensionKind};
 use common::metrics::{ConstraintSpec, Metric};
 use common::problems::{Diagnostic, Evaluation, Problem, ProblemSpec, Scores, SuspensionSpec};
 use common::simulate::{Scenario, simulate_batch};
-use worker::bus::BusArgs;
 
-use crate::bus::{DispatchSettings, ProblemShape, ZenohEvaluator, new_run_id};
-use crate::evaluator::{Evaluator, InProcessEvaluator};
+use crate::bus::ProblemShape;
+use crate::config::RunConfig;
+use crate::evaluator::{DirectEvaluator, Evaluator};
 use crate::optimizer::{Candidate, CandidateId};
+use crate::transport::make_evaluator;
 
 use crate::optimizer::random::RandomStream;
 use crate::optimizer::sorting::non_dominated_ranks;
@@ -231,14 +233,14 @@ fn candidates(bounds: &[(f64, f64)], n: usize, generation: u32, rng: &mut Random
 }
 
 /// Seconds to evaluate `batches` generations of `n` candidates through `evaluator`.
-fn time_batches(evaluator: &mut dyn Evaluator, problem: &dyn Problem, n: usize, batches: usize) -> Result<Vec<f64>> {
+fn time_batches(evaluator: &mut dyn Evaluator, bounds: &[(f64, f64)], n: usize, batches: usize) -> Result<Vec<f64>> {
     let mut rng = RandomStream::new(99);
     let mut times = Vec::with_capacity(batches);
     for g in 0..batches {
-        let cands = candidates(&problem.bounds(), n, g as u32 + 1, &mut rng);
+        let cands = candidates(bounds, n, g as u32 + 1, &mut rng);
         let start = Instant::now();
         let mut got = 0;
-        evaluator.evaluate(problem, &cands, &mut |_, _| got += 1)?;
+        evaluator.evaluate(&cands, &mut |_, _| got += 1)?;
         anyhow::ensure!(got == n, "the evaluator returned {got} of {n} results");
         times.push(start.elapsed().as_secs_f64());
     }
@@ -250,41 +252,38 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// The bus: a router in this process, this process as coordinator, one worker process.
+/// The bus: a router in this process, this process as coordinator (its evaluator made as a study
+/// makes it), one worker process.
 fn bench_bus(args: &BenchArgs) -> Result<()> {
-    let runtime =
-        std::sync::Arc::new(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?);
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let router_config = super::router::router_config(std::slice::from_ref(&endpoint), None)?;
-    let router =
-        runtime.block_on(async { zenoh::open(router_config).await }).map_err(|e| anyhow::anyhow!("router: {e}"))?;
-    let bus = BusArgs { connect: vec![endpoint.clone()], ..BusArgs::default() };
-    let session = runtime.block_on(bus.open())?;
+    let router = runtime.block_on(super::router::open_router(std::slice::from_ref(&endpoint), None))?;
     let worker_binary = std::env::current_exe()?.with_file_name("worker");
     let mut worker = std::process::Command::new(&worker_binary)
         .args(["--connect", &endpoint, "--threads", "1"])
         .env("RUST_LOG", "warn")
         .spawn()
         .with_context(|| format!("cannot start {}", worker_binary.display()))?;
-    let settings = DispatchSettings { client_of_router: true, ..DispatchSettings::default() };
+    let mut config = RunConfig::default();
+    config.transport.bus.connect = vec![endpoint];
     let measure = |spec: ProblemSpec, n: usize, batches: usize| -> Result<(Vec<f64>, Vec<f64>)> {
-        let problem = spec.build().map_err(anyhow::Error::msg)?;
+        let problem: Arc<dyn Problem> = Arc::from(spec.build().map_err(anyhow::Error::msg)?);
+        let bounds = problem.bounds();
         let shape = ProblemShape {
-            n_vars: problem.bounds().len(),
+            n_vars: bounds.len(),
             n_objectives: problem.objective_names().len(),
             n_constraints: problem.constraint_names().len(),
         };
-        let mut zenoh_eval =
-            ZenohEvaluator::start(runtime.clone(), session.clone(), new_run_id(), spec, shape, settings.clone())?;
+        let mut zenoh_eval = make_evaluator(&config, problem.clone(), &spec, shape)?;
         // Warm up: the worker finds the run, builds the problem, measures its speed.
-        time_batches(&mut zenoh_eval, problem.as_ref(), n, 3)?;
+        time_batches(zenoh_eval.as_mut(), &bounds, n, 3)?;
         // Bus and direct batches alternate, so that the VM's drift hits both alike.
-        let mut direct = InProcessEvaluator::new(1);
+        let mut direct = DirectEvaluator::new(problem, 1);
         let (mut bus_times, mut direct_times) = (Vec::new(), Vec::new());
         for _ in 0..batches {
-            bus_times.extend(time_batches(&mut zenoh_eval, problem.as_ref(), n, 1)?);
-            direct_times.extend(time_batches(&mut direct, problem.as_ref(), n, 1)?);
+            bus_times.extend(time_batches(zenoh_eval.as_mut(), &bounds, n, 1)?);
+            direct_times.extend(time_batches(&mut direct, &bounds, n, 1)?);
         }
         zenoh_eval.finish();
         Ok((bus_times, direct_times))
@@ -322,7 +321,6 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
     );
     let _ = worker.kill();
     let _ = worker.wait();
-    drop(session);
     drop(router);
     Ok(())
 }

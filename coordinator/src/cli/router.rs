@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
+use worker::session::{BusOptions, Role};
 
 #[derive(Args, Debug)]
 pub struct RouterArgs {
@@ -13,30 +14,18 @@ pub struct RouterArgs {
     zenoh_config: Option<std::path::PathBuf>,
 }
 
-/// A router's configuration: the file's (if any), in router mode, listening on `listen`, without
-/// multicast scouting.
-pub fn router_config(listen: &[String], zenoh_config: Option<&std::path::Path>) -> Result<zenoh::Config> {
-    let mut config = match zenoh_config {
-        Some(p) => zenoh::Config::from_file(p).map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", p.display()))?,
-        None => zenoh::Config::default(),
-    };
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-        c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))
-    };
-    set(&mut config, "mode", "\"router\"")?;
-    set(&mut config, "listen/endpoints", &serde_json::to_string(listen)?)?;
-    set(&mut config, "scouting/multicast/enabled", "false")?;
-    // Messages over the protocol's limit are dropped here, before they are reassembled.
-    set(&mut config, "transport/link/rx/max_message_size", &common::protocol::ZENOH_MAX_MESSAGE_BYTES.to_string())?;
-    Ok(config)
+/// Opens a router session listening on `listen` (what zenohd is, without plugins).
+pub async fn open_router(listen: &[String], zenoh_config: Option<std::path::PathBuf>) -> Result<zenoh::Session> {
+    let options = BusOptions { listen: listen.to_vec(), zenoh_config, ..BusOptions::default() };
+    let config = options.zenoh_config(Role::Router)?;
+    zenoh::open(config).await.map_err(|e| anyhow::anyhow!("cannot start the router: {e}"))
 }
 
 pub fn run(args: RouterArgs) -> Result<()> {
-    let config = router_config(&args.listen, args.zenoh_config.as_deref())?;
     let runtime =
         tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("tokio runtime")?;
     runtime.block_on(async {
-        let session = zenoh::open(config).await.map_err(|e| anyhow::anyhow!("cannot start the router: {e}"))?;
+        let session = open_router(&args.listen, args.zenoh_config).await?;
         tracing::info!("router listening on {}", args.listen.join(", "));
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
         tokio::select! {

@@ -8,10 +8,9 @@ use anyhow::Result;
 use clap::Args;
 
 use common::metrics::{ConstraintSpec, Metric};
-use worker::bus::BusArgs;
 
 use super::Outcome;
-use crate::config::{Pick, ScenarioFlags, load_config};
+use crate::config::{Pick, ScenarioFlags, TransportConfig, load_config};
 use crate::study::{StudyEnd, run_study};
 
 #[derive(Args, Debug)]
@@ -46,9 +45,6 @@ pub struct RunArgs {
     /// Polynomial mutation distribution index (default 20).
     #[arg(long, allow_hyphen_values = true)]
     eta_m: Option<f64>,
-    /// Evaluation threads in this process (0 = one per core).
-    #[arg(long)]
-    threads: Option<usize>,
     /// Run configuration file (TOML): problem, optimizer, vehicle, road, simulation, design space,
     /// objectives, transport, output. Flags override it.
     #[arg(long)]
@@ -89,17 +85,7 @@ pub struct RunArgs {
     #[arg(long)]
     quiet: bool,
     #[command(flatten)]
-    bus: BusArgs,
-    /// Evaluate on this process's threads, without Zenoh.
-    #[arg(long, conflicts_with_all = ["connect", "listen"])]
-    direct: bool,
-    /// Shortest lease deadline, ms: a worker that has not answered by then loses its lease.
-    #[arg(long)]
-    lease_floor_ms: Option<u64>,
-    /// Watchdog: a generation without any result for this long, s, has all its leases re-queued
-    /// (default: ten times the last generation's duration, at least 30 s).
-    #[arg(long, value_parser = positive_seconds)]
-    stall_timeout_s: Option<f64>,
+    transport: TransportConfig,
     /// Diagnostic problem: variables.
     #[arg(long, hide = true)]
     diagnostic_vars: Option<usize>,
@@ -120,15 +106,7 @@ enum AggregateArg {
 impl RunArgs {
     /// Neither --connect nor --listen on the command line.
     pub fn is_local(&self) -> bool {
-        self.bus.is_local()
-    }
-}
-
-/// A finite number of seconds above zero.
-fn positive_seconds(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 && v <= 1e6 => Ok(v),
-        _ => Err(format!("`{text}` is not a number of seconds above 0 (at most 1e6)")),
+        self.transport.bus.is_local()
     }
 }
 
@@ -156,21 +134,7 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
         o.mutation.variable_probability = args.p_m;
     }
     set(&mut o.mutation.eta, args.eta_m);
-    let t = &mut c.transport;
-    if !args.bus.connect.is_empty() || !args.bus.listen.is_empty() {
-        t.connect = args.bus.connect.clone();
-        t.listen = args.bus.listen.clone();
-    }
-    if args.bus.zenoh_config.is_some() {
-        t.zenoh_config = args.bus.zenoh_config.clone();
-    }
-    t.scout |= args.bus.scout;
-    t.direct |= args.direct;
-    set(&mut t.threads, args.threads);
-    set(&mut t.lease_floor_ms, args.lease_floor_ms);
-    if args.stall_timeout_s.is_some() {
-        t.stall_timeout_s = args.stall_timeout_s;
-    }
+    c.transport = args.transport.over(&c.transport);
     set(&mut c.diagnostic.n_vars, args.diagnostic_vars);
     set(&mut c.diagnostic.busy_us, args.diagnostic_busy_us);
     if args.diagnostic_abort_below.is_some() {

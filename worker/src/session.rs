@@ -1,0 +1,118 @@
+//! Joining the bus: the options that say how (the same fields are command-line flags of both
+//! binaries and keys of a run configuration's `[transport]` table), the one place a Zenoh
+//! configuration is made from them, and opening the session.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+
+/// How a process joins the bus (`--connect`, `--listen`, `--zenoh-config`, `--scout`).
+#[derive(clap::Args, Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BusOptions {
+    /// Connect as a client to a Zenoh router, e.g. tcp/127.0.0.1:7447 (repeatable: failover).
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Listen on this endpoint, e.g. tcp/127.0.0.1:7448 (repeatable).
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// A Zenoh configuration file (json5), for TLS, user/password or anything Zenoh supports.
+    /// Flags given here override its mode and endpoints.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Allow multicast scouting (off by default: peers are found only through endpoints).
+    #[arg(long)]
+    pub scout: bool,
+}
+
+/// What the session is on the bus.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// A client of a router with `--connect`, else a peer (in-process, or listening).
+    ClientOrPeer,
+    /// A router (`coordinator router`).
+    Router,
+}
+
+impl BusOptions {
+    /// True when neither --connect nor --listen was given.
+    pub fn is_local(&self) -> bool {
+        self.connect.is_empty() && self.listen.is_empty()
+    }
+
+    /// These options over `other`: its endpoints unless these name some, its config file unless
+    /// this names one, scouting if either allows it.
+    pub fn over(&self, other: &BusOptions) -> BusOptions {
+        let endpoints_given = !self.is_local();
+        BusOptions {
+            connect: if endpoints_given { self.connect.clone() } else { other.connect.clone() },
+            listen: if endpoints_given { self.listen.clone() } else { other.listen.clone() },
+            zenoh_config: self.zenoh_config.clone().or_else(|| other.zenoh_config.clone()),
+            scout: self.scout || other.scout,
+        }
+    }
+
+    /// The Zenoh configuration of a session in `role`: the file's (if any), the mode and endpoints
+    /// of these options over it, multicast scouting off unless asked for, and Zenoh's receive limit
+    /// set to the protocol's (larger messages are dropped before they are reassembled).
+    pub fn zenoh_config(&self, role: Role) -> Result<zenoh::Config> {
+        let mut config = match &self.zenoh_config {
+            Some(path) => {
+                zenoh::Config::from_file(path).map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", path.display()))?
+            }
+            None => zenoh::Config::default(),
+        };
+        let set = |config: &mut zenoh::Config, key: &str, value: String| {
+            config.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))
+        };
+        let json_list = |items: &[String]| serde_json::to_string(items).expect("strings encode");
+        match role {
+            Role::Router => {
+                set(&mut config, "mode", "\"router\"".into())?;
+                set(&mut config, "listen/endpoints", json_list(&self.listen))?;
+            }
+            Role::ClientOrPeer => {
+                if !self.connect.is_empty() {
+                    set(&mut config, "mode", "\"client\"".into())?;
+                    set(&mut config, "connect/endpoints", json_list(&self.connect))?;
+                } else if !self.listen.is_empty() || self.zenoh_config.is_none() {
+                    set(&mut config, "mode", "\"peer\"".into())?;
+                }
+                // A default peer listens on every interface on a random port: only where asked.
+                if !self.listen.is_empty() || self.zenoh_config.is_none() {
+                    set(&mut config, "listen/endpoints", json_list(&self.listen))?;
+                }
+            }
+        }
+        if !self.scout {
+            set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        }
+        set(&mut config, "transport/link/rx/max_message_size", common::protocol::ZENOH_MAX_MESSAGE_BYTES.to_string())?;
+        Ok(config)
+    }
+
+    /// Opens a client or peer session; fails with the endpoints named when no router can be reached.
+    pub async fn open(&self) -> Result<zenoh::Session> {
+        self.open_with(self.zenoh_config(Role::ClientOrPeer)?).await
+    }
+
+    /// Opens a session with a configuration made by [`Self::zenoh_config`].
+    pub async fn open_with(&self, config: zenoh::Config) -> Result<zenoh::Session> {
+        zenoh::open(config).await.map_err(|e| anyhow::anyhow!("{e}")).with_context(|| {
+            if self.connect.is_empty() {
+                "cannot open a Zenoh session".to_string()
+            } else {
+                format!(
+                    "cannot reach a Zenoh router at {} (is it up, and do the credentials of --zenoh-config match?)",
+                    self.connect.join(", ")
+                )
+            }
+        })
+    }
+}
+
+/// Bytes of a Zenoh payload.
+pub fn payload_bytes(bytes: &zenoh::bytes::ZBytes) -> std::borrow::Cow<'_, [u8]> {
+    bytes.to_bytes()
+}
