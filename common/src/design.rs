@@ -43,14 +43,16 @@ impl fmt::Display for SuspensionKind {
 }
 
 impl std::str::FromStr for SuspensionKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown suspension `{s}` (expected passive, active or semi-active)"))
+    type Err = UnknownSuspension;
+    fn from_str(s: &str) -> Result<Self, UnknownSuspension> {
+        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| UnknownSuspension(s.to_string()))
     }
 }
+
+/// A suspension law that does not exist.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown suspension `{0}` (expected passive, active or semi-active)")]
+pub struct UnknownSuspension(pub String);
 
 /// Whether the left and right corners of an axle share their spring, damper and gain.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

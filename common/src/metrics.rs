@@ -65,11 +65,8 @@ impl Metric {
         TABLE[self.0].1
     }
 
-    pub fn from_name(name: &str) -> Result<Metric, String> {
-        Self::all().find(|m| m.name() == name).ok_or_else(|| {
-            let names: Vec<&str> = Self::all().map(Metric::name).collect();
-            format!("unknown metric `{name}`; known metrics: {}", names.join(", "))
-        })
+    pub fn from_name(name: &str) -> Result<Metric, UnknownMetric> {
+        Self::all().find(|m| m.name() == name).ok_or_else(|| UnknownMetric(name.to_string()))
     }
 
     /// Whether the metric needs the comfort sums (`PreparedScenario::comfort`).
@@ -131,6 +128,11 @@ impl ConstraintSpec {
         self.metric.value(response) - self.limit
     }
 }
+
+/// A metric name that is not one of [`Metric::all`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown metric `{0}`; known metrics: {known}", known = Metric::all().map(Metric::name).collect::<Vec<_>>().join(", "))]
+pub struct UnknownMetric(pub String);
 
 /// The largest value, or NaN if any is NaN: a failed simulation must never look feasible (nor
 /// the best of several roads).

@@ -323,7 +323,7 @@ mod tests {
             Message::Done(DoneReply { acked: Some(LeaseId(1)) }),
             Message::Meta(RunMeta {
                 run: "0123456789abcdef0123456789abcdef".into(),
-                problem: ProblemSpec::Benchmark("zdt1".into()),
+                problem: ProblemSpec::Benchmark(crate::problems::Benchmark::Zdt1),
                 problem_digest: 9,
             }),
         ]

@@ -126,22 +126,22 @@ impl RandomRoad {
         self.psd_at_n0().unwrap_or(f64::NAN) * (n / ISO8608_N0).powi(-2)
     }
 
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), RoadError> {
         if self.psd_at_n0().is_none() {
-            return Err(format!("road class `{}` is not an ISO 8608 class (A to H)", self.class));
+            return Err(RoadError::NotAClass(self.class));
         }
         let [lo, hi] = self.band;
         if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi) {
-            return Err(format!("road band [{lo}, {hi}] must be positive and increasing"));
+            return Err(RoadError::Band { lo, hi });
         }
         if self.harmonics == 0 || self.harmonics > 100_000 {
-            return Err(format!("road harmonics must be within 1..=100000, got {}", self.harmonics));
+            return Err(RoadError::Harmonics(self.harmonics));
         }
         if !(self.fade_in_m.is_finite() && self.fade_in_m >= 0.0) {
-            return Err("road fade_in_m must be >= 0".into());
+            return Err(RoadError::FadeIn(self.fade_in_m));
         }
         if !(self.length_m.is_finite() && self.length_m >= 2.0 * self.fade_in_m) {
-            return Err(format!("road length_m must be at least twice fade_in_m, got {}", self.length_m));
+            return Err(RoadError::Length(self.length_m));
         }
         Ok(())
     }
@@ -241,17 +241,17 @@ impl RoadProfile {
     }
 
     /// Checks every bump (finite, with a positive length) and the random profile.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), RoadError> {
         if let Some(r) = &self.random {
             r.validate()?;
         }
         for (track, bumps) in [("left", &self.left), ("right", &self.right)] {
-            for (i, b) in bumps.iter().enumerate() {
+            for (index, b) in bumps.iter().enumerate() {
                 if !(b.height_m.is_finite() && b.start_m.is_finite()) {
-                    return Err(format!("road {track}[{i}]: height_m and start_m must be finite"));
+                    return Err(RoadError::BumpNotFinite { track, index });
                 }
                 if !(b.length_m.is_finite() && b.length_m > 0.0) {
-                    return Err(format!("road {track}[{i}]: length_m must be > 0, got {}", b.length_m));
+                    return Err(RoadError::BumpLength { track, index, length_m: b.length_m });
                 }
             }
         }
@@ -266,22 +266,45 @@ impl RoadProfile {
 
     /// A random road of an ISO 8608 class, named `iso8608:C` (class letter A-H), or
     /// `iso8608:C:7` with its own seed (overriding `seed`).
-    pub fn iso8608(name: &str, seed: u64) -> Option<Result<Self, String>> {
+    pub fn iso8608(name: &str, seed: u64) -> Option<Result<Self, RoadError>> {
         let rest = name.strip_prefix("iso8608:").or_else(|| name.strip_prefix("ISO8608:"))?;
         let (class, seed) = match rest.split_once(':') {
             Some((class, s)) => match s.parse() {
                 Ok(seed) => (class, seed),
-                Err(_) => return Some(Err(format!("`{name}`: `{s}` is not a seed"))),
+                Err(_) => return Some(Err(RoadError::Seed { name: name.into(), seed: s.into() })),
             },
             None => (rest, seed),
         };
         let mut chars = class.chars();
         let (Some(c), None) = (chars.next(), chars.next()) else {
-            return Some(Err(format!("`{name}`: expected iso8608:A to iso8608:H")));
+            return Some(Err(RoadError::Name(name.into())));
         };
         let road = Self { random: Some(RandomRoad::of_class(c, seed)), ..Self::default() };
         Some(road.validate().map(|_| road))
     }
+}
+
+/// A road that cannot be driven.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RoadError {
+    #[error("road class `{0}` is not an ISO 8608 class (A to H)")]
+    NotAClass(char),
+    #[error("road band [{lo}, {hi}] must be positive and increasing")]
+    Band { lo: f64, hi: f64 },
+    #[error("road harmonics must be within 1..=100000, got {0}")]
+    Harmonics(usize),
+    #[error("road fade_in_m must be >= 0, got {0}")]
+    FadeIn(f64),
+    #[error("road length_m must be at least twice fade_in_m, got {0}")]
+    Length(f64),
+    #[error("road {track}[{index}]: height_m and start_m must be finite")]
+    BumpNotFinite { track: &'static str, index: usize },
+    #[error("road {track}[{index}]: length_m must be > 0, got {length_m}")]
+    BumpLength { track: &'static str, index: usize, length_m: f64 },
+    #[error("`{name}`: `{seed}` is not a seed")]
+    Seed { name: String, seed: String },
+    #[error("`{0}`: expected iso8608:A to iso8608:H")]
+    Name(String),
 }
 
 #[cfg(test)]

@@ -76,7 +76,7 @@ impl VehicleParams {
     }
 
     /// Checks that every parameter is finite and physically meaningful.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), VehicleError> {
         let positive = [
             ("m_c", self.m_c),
             ("m_s", self.m_s),
@@ -87,19 +87,30 @@ impl VehicleParams {
         ];
         for (name, value) in positive {
             if !value.is_finite() || value <= 0.0 {
-                return Err(format!("vehicle.{name} must be a finite positive number, got {value}"));
+                return Err(VehicleError::NotPositive { name, value });
             }
         }
         let lengths =
             [("l_f", self.l_f), ("l_r", self.l_r), ("a", self.a), ("b", self.b), ("c", self.c), ("d", self.d)];
         for (name, value) in lengths {
             if !value.is_finite() || value < 0.0 {
-                return Err(format!("vehicle.{name} must be a finite length >= 0, got {value}"));
+                return Err(VehicleError::NotALength { name, value });
             }
         }
         if self.wheelbase_m() <= 0.0 {
-            return Err("vehicle wheelbase l_f + l_r must be > 0".into());
+            return Err(VehicleError::NoWheelbase);
         }
         Ok(())
     }
+}
+
+/// A vehicle parameter that is not physically meaningful.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VehicleError {
+    #[error("vehicle.{name} must be a finite positive number, got {value}")]
+    NotPositive { name: &'static str, value: f64 },
+    #[error("vehicle.{name} must be a finite length >= 0, got {value}")]
+    NotALength { name: &'static str, value: f64 },
+    #[error("vehicle wheelbase l_f + l_r must be > 0")]
+    NoWheelbase,
 }

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
-use common::design::DesignSpaceConfig;
+use common::design::{DesignSpaceConfig, SuspensionKind};
+use common::problems::Benchmark;
 use worker::session::BusOptions;
 
 use crate::bus::DispatchSettings;
@@ -101,18 +102,102 @@ impl Default for RoadConfig {
 }
 
 /// What to optimise (the `[problem]` table).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProblemConfig {
-    /// zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic.
-    pub name: String,
-    /// passive, active, semi-active, or all (the three with the same seed).
-    pub suspension: String,
+    pub name: ProblemName,
+    /// For the suspension problem: one law, or all three with the same seed.
+    pub suspension: SuspensionChoice,
 }
 
-impl Default for ProblemConfig {
-    fn default() -> Self {
-        Self { name: "suspension".into(), suspension: "all".into() }
+/// Which problem a run optimises: `suspension` (the default), a benchmark by name, or
+/// `diagnostic` (a cheap problem for testing deployments).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum ProblemName {
+    #[default]
+    Suspension,
+    Benchmark(Benchmark),
+    Diagnostic,
+}
+
+/// A problem name that is none of [`ProblemName`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown problem `{0}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic)")]
+pub struct UnknownProblem(String);
+
+impl std::str::FromStr for ProblemName {
+    type Err = UnknownProblem;
+    fn from_str(name: &str) -> Result<Self, UnknownProblem> {
+        match name {
+            "suspension" => Ok(Self::Suspension),
+            "diagnostic" => Ok(Self::Diagnostic),
+            _ => Benchmark::from_name(name).map(Self::Benchmark).ok_or_else(|| UnknownProblem(name.to_string())),
+        }
+    }
+}
+
+impl std::fmt::Display for ProblemName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Suspension => "suspension",
+            Self::Benchmark(b) => b.name(),
+            Self::Diagnostic => "diagnostic",
+        })
+    }
+}
+
+impl TryFrom<String> for ProblemName {
+    type Error = UnknownProblem;
+    fn try_from(name: String) -> Result<Self, UnknownProblem> {
+        name.parse()
+    }
+}
+
+impl From<ProblemName> for String {
+    fn from(name: ProblemName) -> String {
+        name.to_string()
+    }
+}
+
+/// The suspension laws a study optimises: `all` (the default) or one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum SuspensionChoice {
+    #[default]
+    All,
+    One(SuspensionKind),
+}
+
+impl SuspensionChoice {
+    pub fn kinds(self) -> Vec<SuspensionKind> {
+        match self {
+            Self::All => SuspensionKind::ALL.to_vec(),
+            Self::One(kind) => vec![kind],
+        }
+    }
+}
+
+impl std::str::FromStr for SuspensionChoice {
+    type Err = common::design::UnknownSuspension;
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        if name == "all" { Ok(Self::All) } else { name.parse().map(Self::One) }
+    }
+}
+
+impl TryFrom<String> for SuspensionChoice {
+    type Error = common::design::UnknownSuspension;
+    fn try_from(name: String) -> Result<Self, Self::Error> {
+        name.parse()
+    }
+}
+
+impl From<SuspensionChoice> for String {
+    fn from(choice: SuspensionChoice) -> String {
+        match choice {
+            SuspensionChoice::All => "all".into(),
+            SuspensionChoice::One(kind) => kind.name().into(),
+        }
     }
 }
 
@@ -309,11 +394,11 @@ impl RunConfig {
     /// Any road by name, as `[road] name` is read.
     pub fn named_road(&self, name: &str) -> Result<RoadProfile> {
         if let Some(road) = RoadProfile::iso8608(name, self.road.seed) {
-            let mut road = road.map_err(anyhow::Error::msg)?;
+            let mut road = road?;
             if let Some(random) = road.random.as_mut() {
                 random.length_m = self.road.length_m;
             }
-            road.validate().map_err(anyhow::Error::msg)?;
+            road.validate()?;
             return Ok(road);
         }
         load_road(name, &self.base_dir)
@@ -327,7 +412,7 @@ impl RunConfig {
             speed_mps: self.road.speed_mps,
             sim: self.simulation.clone(),
         };
-        scenario.validate().map_err(anyhow::Error::msg)?;
+        scenario.validate()?;
         Ok(scenario)
     }
 }

@@ -4,12 +4,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result};
 
 use common::design::SuspensionKind;
-use common::problems::{Benchmark, ProblemSpec, SuspensionSpec};
+use common::problems::{ProblemSpec, SuspensionSpec};
 
-use crate::config::RunConfig;
+use crate::config::{ProblemName, RunConfig};
 
 /// One optimisation of a study.
 pub struct Job {
@@ -20,15 +20,13 @@ pub struct Job {
     pub spec: ProblemSpec,
 }
 
-/// The problem of one job, as data workers can rebuild.
+/// The problem of one job, as data workers can rebuild (`kind` is that of a suspension job).
 pub fn problem_spec(config: &RunConfig, kind: Option<SuspensionKind>, robust: bool) -> Result<ProblemSpec> {
-    let name = config.problem.name.as_str();
-    if Benchmark::from_name(name).is_some() {
-        return Ok(ProblemSpec::Benchmark(name.to_string()));
-    }
-    match (name, kind) {
-        ("suspension", Some(kind)) => Ok(ProblemSpec::Suspension(Box::new(SuspensionSpec {
-            kind,
+    Ok(match (config.problem.name, kind) {
+        (ProblemName::Benchmark(b), _) => ProblemSpec::Benchmark(b),
+        (ProblemName::Diagnostic, _) => ProblemSpec::Diagnostic(config.diagnostic.clone()),
+        (ProblemName::Suspension, kind) => ProblemSpec::Suspension(Box::new(SuspensionSpec {
+            kind: kind.context("a suspension job names its law")?,
             scenario: config.scenario()?,
             design_space: config.design_space.clone(),
             objectives: config.objectives.objectives.clone(),
@@ -40,19 +38,15 @@ pub fn problem_spec(config: &RunConfig, kind: Option<SuspensionKind>, robust: bo
                 }),
                 _ => None,
             },
-        }))),
-        ("diagnostic", _) => Ok(ProblemSpec::Diagnostic(config.diagnostic.clone())),
-        _ => bail!(
-            "unknown problem `{name}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic)"
-        ),
-    }
+        })),
+    })
 }
 
 /// The jobs of a study: three kinds for `--suspension all`, else one; with robust design on,
 /// each kind twice (on its road, and robust over more roads, into `<kind>-robust`).
 pub fn jobs(config: &RunConfig) -> Result<Vec<Job>> {
     let out = &config.output.dir;
-    if config.problem.name != "suspension" {
+    if config.problem.name != ProblemName::Suspension {
         return Ok(vec![Job {
             kind: None,
             robust: false,
@@ -60,10 +54,7 @@ pub fn jobs(config: &RunConfig) -> Result<Vec<Job>> {
             spec: problem_spec(config, None, false)?,
         }]);
     }
-    let kinds: Vec<SuspensionKind> = match config.problem.suspension.as_str() {
-        "all" => SuspensionKind::ALL.to_vec(),
-        one => vec![one.parse().map_err(anyhow::Error::msg)?],
-    };
+    let kinds = config.problem.suspension.kinds();
     let robust = config.robust.aggregate.is_some();
     let several = kinds.len() > 1 || robust;
     let mut jobs = Vec::new();

@@ -65,8 +65,7 @@ pub struct RunState {
 impl RunState {
     pub fn new(problem: &dyn Problem, params: Nsga2Params) -> Result<Self> {
         let optimizer =
-            Nsga2::new(params, problem.bounds(), problem.objective_names().len(), problem.constraint_names().len())
-                .map_err(anyhow::Error::msg)?;
+            Nsga2::new(params, problem.bounds(), problem.objective_names().len(), problem.constraint_names().len())?;
         let normalisation = problem.normalisation().map(|(ideal, nadir)| HvNormalisation { ideal, nadir });
         Ok(Self { optimizer, history: Vec::new(), normalisation, elapsed_before_s: 0.0 })
     }

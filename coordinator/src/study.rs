@@ -44,7 +44,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
     };
     let generations = config.optimizer.generations;
     for (j, job) in jobs.iter().enumerate().skip(first_job) {
-        let problem: Arc<dyn Problem> = Arc::from(job.spec.build().map_err(anyhow::Error::msg)?);
+        let problem: Arc<dyn Problem> = Arc::from(job.spec.build()?);
         let state = match resumed.take() {
             Some(s) => s,
             None => RunState::new(problem.as_ref(), config.optimizer.clone())?,
@@ -117,7 +117,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
         if let Some(dir) = &config.output.checkpoint
             && let Some(next) = jobs.get(j + 1)
         {
-            let next_problem = next.spec.build().map_err(anyhow::Error::msg)?;
+            let next_problem = next.spec.build()?;
             checkpoint::save(dir, config, j + 1, &RunState::new(next_problem.as_ref(), config.optimizer.clone())?)?;
         }
     }

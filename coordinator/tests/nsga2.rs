@@ -204,7 +204,7 @@ fn failed_evaluations_are_infeasible_counted_and_never_fatal() {
 #[test]
 fn bad_settings_are_refused_naming_the_parameter() {
     let bounds = vec![(0.0, 1.0); 3];
-    let refuse = |p: Nsga2Params, b: Vec<(f64, f64)>| Nsga2::new(p, b, 2, 0).unwrap_err();
+    let refuse = |p: Nsga2Params, b: Vec<(f64, f64)>| Nsga2::new(p, b, 2, 0).unwrap_err().to_string();
     let d = Nsga2Params::default;
     assert!(refuse(Nsga2Params { pop_size: 3, ..d() }, bounds.clone()).contains("pop_size must be at least 4"));
     assert!(refuse(Nsga2Params { generations: 0, ..d() }, bounds.clone()).contains("generations"));

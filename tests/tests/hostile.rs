@@ -387,7 +387,7 @@ fn fake_runs_aborting_problems_and_other_versions_are_skipped_and_workers_serve_
         }))
     };
     let abort_meta = meta(&fake(1), aborting);
-    let mut other_version = meta(&fake(2), ProblemSpec::Benchmark("zdt1".into()));
+    let mut other_version = meta(&fake(2), ProblemSpec::Benchmark(common::problems::Benchmark::Zdt1));
     other_version[5] = protocol::PROTOCOL_VERSION as u8 + 1;
     let _fakes = hostile.rt.block_on(async {
         let s = &hostile.session;

@@ -63,7 +63,7 @@ fn median_seconds(repeat: usize, mut f: impl FnMut()) -> f64 {
 const FLOPS_PER_STEP: f64 = 640.0;
 
 fn bench_simulator(args: &BenchArgs) -> Result<()> {
-    let prepared = Scenario::default().prepare().map_err(anyhow::Error::msg)?;
+    let prepared = Scenario::default().prepare()?;
     println!(
         "simulator: one thread, road R1, 5 s at dt = 1 ms ({} RK4 steps), {} random designs per kind, median of {}",
         prepared.n_steps, args.designs, args.repeat
@@ -268,7 +268,7 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
     let mut config = RunConfig::default();
     config.transport.bus.connect = vec![endpoint];
     let measure = |spec: ProblemSpec, n: usize, batches: usize| -> Result<(Vec<f64>, Vec<f64>)> {
-        let problem: Arc<dyn Problem> = Arc::from(spec.build().map_err(anyhow::Error::msg)?);
+        let problem: Arc<dyn Problem> = Arc::from(spec.build()?);
         let bounds = problem.bounds();
         let shape = ProblemShape {
             n_vars: bounds.len(),

@@ -8,19 +8,20 @@ use anyhow::Result;
 use clap::Args;
 
 use common::metrics::{ConstraintSpec, Metric};
+use common::problems::Aggregate;
 
 use super::Outcome;
-use crate::config::{Pick, ScenarioFlags, TransportConfig, load_config};
+use crate::config::{Pick, ProblemName, ScenarioFlags, SuspensionChoice, TransportConfig, load_config};
 use crate::study::{StudyEnd, run_study};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension, or diagnostic (a cheap test problem).
     #[arg(long)]
-    problem: Option<String>,
+    problem: Option<ProblemName>,
     /// Suspension law for `--problem suspension`: passive, active, semi-active, or all (default).
     #[arg(long)]
-    suspension: Option<String>,
+    suspension: Option<SuspensionChoice>,
     /// Population size.
     #[arg(long)]
     pop: Option<usize>,
@@ -64,8 +65,8 @@ pub struct RunArgs {
     constraints: Vec<String>,
     /// Robust design: also optimise each kind over more roads, aggregating each objective as the
     /// worst case or the mean over the roads.
-    #[arg(long, value_enum)]
-    robust: Option<AggregateArg>,
+    #[arg(long)]
+    robust: Option<Aggregate>,
     /// Roads for robust design besides the main one (default: iso8608:C:1,iso8608:C:2,iso8608:C:3).
     #[arg(long, value_delimiter = ',')]
     robust_roads: Vec<String>,
@@ -97,12 +98,6 @@ pub struct RunArgs {
     diagnostic_abort_below: Option<f64>,
 }
 
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum AggregateArg {
-    Worst,
-    Mean,
-}
-
 impl RunArgs {
     /// Neither --connect nor --listen on the command line.
     pub fn is_local(&self) -> bool {
@@ -119,8 +114,8 @@ fn set<T>(target: &mut T, value: Option<T>) {
 /// The effective configuration: defaults, then the config file, then the flags.
 pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
     let mut c = load_config(args.config.as_deref(), &args.scenario)?;
-    set(&mut c.problem.name, args.problem.clone());
-    set(&mut c.problem.suspension, args.suspension.clone());
+    set(&mut c.problem.name, args.problem);
+    set(&mut c.problem.suspension, args.suspension);
     let o = &mut c.optimizer;
     set(&mut o.pop_size, args.pop);
     set(&mut o.generations, args.generations);
@@ -141,21 +136,14 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
         c.diagnostic.abort_below = args.diagnostic_abort_below;
     }
     if !args.objectives.is_empty() {
-        c.objectives.objectives = args
-            .objectives
-            .iter()
-            .map(|n| Metric::from_name(n.trim()))
-            .collect::<Result<_, _>>()
-            .map_err(anyhow::Error::msg)?;
+        c.objectives.objectives =
+            args.objectives.iter().map(|n| Metric::from_name(n.trim())).collect::<Result<_, _>>()?;
     }
     if !args.constraints.is_empty() {
         c.objectives.constraints = parse_constraints(&args.constraints)?;
     }
-    if let Some(a) = args.robust {
-        c.robust.aggregate = Some(match a {
-            AggregateArg::Worst => common::problems::Aggregate::Worst,
-            AggregateArg::Mean => common::problems::Aggregate::Mean,
-        });
+    if args.robust.is_some() {
+        c.robust.aggregate = args.robust;
     }
     if !args.robust_roads.is_empty() {
         c.robust.roads = args.robust_roads.clone();
@@ -180,7 +168,7 @@ fn parse_constraints(items: &[String]) -> Result<Vec<ConstraintSpec>> {
             let (name, limit) = item
                 .split_once("<=")
                 .ok_or_else(|| anyhow::anyhow!("constraint `{item}` is not of the form metric<=limit"))?;
-            let metric = Metric::from_name(name.trim()).map_err(anyhow::Error::msg)?;
+            let metric = Metric::from_name(name.trim())?;
             let limit: f64 =
                 limit.trim().parse().map_err(|_| anyhow::anyhow!("constraint `{item}`: `{limit}` is not a number"))?;
             anyhow::ensure!(limit.is_finite(), "constraint `{item}`: the limit must be finite");
@@ -206,9 +194,9 @@ pub fn run(args: RunArgs, stop: &AtomicBool) -> Result<Outcome> {
         return Ok(Outcome::Done);
     }
     // Refuse bad settings before anything is created or written.
-    config.optimizer.validate().map_err(anyhow::Error::msg)?;
+    config.optimizer.validate()?;
     anyhow::ensure!(
-        config.problem.name != "suspension" || config.objectives.objectives.len() >= 2,
+        config.problem.name != ProblemName::Suspension || config.objectives.objectives.len() >= 2,
         "give two or more objectives (got {})",
         config.objectives.objectives.len()
     );
@@ -242,7 +230,7 @@ pub fn resume(args: ResumeArgs, stop: &AtomicBool) -> Result<Outcome> {
         jobs.len()
     );
     if let Some(job) = jobs.get(checkpoint.job) {
-        let problem = job.spec.build().map_err(anyhow::Error::msg)?;
+        let problem = job.spec.build()?;
         let bounds = problem.bounds();
         anyhow::ensure!(
             checkpoint.state.optimizer.bounds() == bounds.as_slice(),

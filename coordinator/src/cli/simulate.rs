@@ -32,14 +32,14 @@ pub struct SimulateArgs {
 }
 
 pub fn run(args: SimulateArgs) -> Result<()> {
-    let kind: SuspensionKind = args.suspension.parse().map_err(anyhow::Error::msg)?;
+    let kind: SuspensionKind = args.suspension.parse()?;
     let config = load_config(args.config.as_deref(), &args.scenario)?;
     let space = DesignSpace::new(kind, &config.design_space)?;
     let x = space.parse_assignments(&args.design)?;
     let design = space.decode(&x);
     let scenario = config.scenario()?;
-    check_integrator(kind, scenario.sim.integrator).map_err(anyhow::Error::msg)?;
-    let prepared = scenario.prepare().map_err(anyhow::Error::msg)?;
+    check_integrator(kind, scenario.sim.integrator)?;
+    let prepared = scenario.prepare()?;
     let (response, trace) = simulate_traced(&prepared, kind, &design, &[0.0; N_STATE]);
     if let Some(path) = &args.trace {
         write_trace(path, &trace).with_context(|| format!("cannot write trace {}", path.display()))?;

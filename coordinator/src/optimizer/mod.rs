@@ -50,15 +50,16 @@ impl Default for Nsga2Params {
 }
 
 impl Nsga2Params {
-    pub fn validate(&self) -> Result<(), String> {
+    /// Refuses settings NSGA-II cannot run with, naming the setting.
+    pub fn validate(&self) -> Result<(), SettingsError> {
         if self.pop_size < 4 {
-            return Err(format!("pop_size must be at least 4, got {}", self.pop_size));
+            return Err(SettingsError::PopulationTooSmall(self.pop_size));
         }
         if self.generations == 0 {
-            return Err("generations must be at least 1".into());
+            return Err(SettingsError::NoGenerations);
         }
         if self.max_evaluations.is_some_and(|m| m < self.pop_size as u64) {
-            return Err("max_evaluations must cover at least the initial population".into());
+            return Err(SettingsError::BudgetBelowPopulation);
         }
         let probabilities = [
             ("crossover probability p_c", Some(self.crossover.probability)),
@@ -67,20 +68,40 @@ impl Nsga2Params {
             ("mutation probability p_m", self.mutation.variable_probability),
         ];
         for (name, p) in probabilities {
-            if let Some(p) = p
-                && !(0.0..=1.0).contains(&p)
+            if let Some(value) = p
+                && !(0.0..=1.0).contains(&value)
             {
-                return Err(format!("{name} must be within [0, 1], got {p}"));
+                return Err(SettingsError::Probability { name, value });
             }
         }
-        for (name, eta) in [("crossover index eta_c", self.crossover.eta), ("mutation index eta_m", self.mutation.eta)]
+        for (name, value) in
+            [("crossover index eta_c", self.crossover.eta), ("mutation index eta_m", self.mutation.eta)]
         {
-            if !(eta.is_finite() && eta >= 0.0) {
-                return Err(format!("{name} must be a finite number >= 0, got {eta}"));
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(SettingsError::Index { name, value });
             }
         }
         Ok(())
     }
+}
+
+/// Settings or a problem NSGA-II cannot run with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SettingsError {
+    #[error("pop_size must be at least 4, got {0}")]
+    PopulationTooSmall(usize),
+    #[error("generations must be at least 1")]
+    NoGenerations,
+    #[error("max_evaluations must cover at least the initial population")]
+    BudgetBelowPopulation,
+    #[error("{name} must be within [0, 1], got {value}")]
+    Probability { name: &'static str, value: f64 },
+    #[error("{name} must be a finite number >= 0, got {value}")]
+    Index { name: &'static str, value: f64 },
+    #[error("variable {index}: lower bound {lower} must be below upper bound {upper}")]
+    Bounds { index: usize, lower: f64, upper: f64 },
+    #[error("a problem needs at least one variable and one objective")]
+    EmptyProblem,
 }
 
 /// Identity of a candidate: its generation (1 = initial population) and its index in it.
@@ -196,15 +217,15 @@ impl Nsga2 {
         bounds: Vec<(f64, f64)>,
         n_objectives: usize,
         n_constraints: usize,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, SettingsError> {
         params.validate()?;
-        for (i, &(lo, hi)) in bounds.iter().enumerate() {
-            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(format!("variable {i}: lower bound {lo} must be below upper bound {hi}"));
+        for (index, &(lower, upper)) in bounds.iter().enumerate() {
+            if !(lower.is_finite() && upper.is_finite() && lower < upper) {
+                return Err(SettingsError::Bounds { index, lower, upper });
             }
         }
         if bounds.is_empty() || n_objectives == 0 {
-            return Err("a problem needs at least one variable and one objective".into());
+            return Err(SettingsError::EmptyProblem);
         }
         let mut rng = RandomStream::new(params.seed);
         let pending: Vec<Vec<f64>> =

@@ -149,7 +149,7 @@ pub(super) fn robust_section(config: &RunConfig, chosen: &[Chosen], robust: &[Ch
         for road in &config.robust.held_out {
             let mut cfg = config.clone();
             cfg.road.name = road.clone();
-            let problem = problem_spec(&cfg, Some(paper.kind), false)?.build().map_err(anyhow::Error::msg)?;
+            let problem = problem_spec(&cfg, Some(paper.kind), false)?.build()?;
             let scores = problem.evaluate_batch(&[paper.x.clone(), rob.x.clone()]);
             let mut row = format!("| {} | {road} |", paper.kind);
             let values: Vec<Vec<f64>> = scores

@@ -54,7 +54,7 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
         }
         let document = FrontDocument::read(&job.out_dir)?;
         let designs = document.designs()?;
-        let label = job.kind.map_or(config.problem.name.clone(), |k| k.name().to_string());
+        let label = job.kind.map_or(config.problem.name.to_string(), |k| k.name().to_string());
         let history = read_history(&job.out_dir)?;
         hv_series.push(Series {
             label: label.clone(),
@@ -74,7 +74,7 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
         let Some(i) = pick::pick(&objectives, config.output.pick) else { continue };
         let design = &designs[i];
         let space = DesignSpace::new(kind, &config.design_space)?;
-        let prepared = config.scenario()?.prepare().map_err(anyhow::Error::msg)?;
+        let prepared = config.scenario()?.prepare()?;
         let (response, trace) = simulate_traced(&prepared, kind, &space.decode(&design.x), &[0.0; N_STATE]);
         write_trace(&job.out_dir.join("response.csv"), &trace)?;
         let variables: Vec<(String, f64)> = document.variables.iter().cloned().zip(design.x.iter().copied()).collect();

@@ -1,0 +1,406 @@
+//! The RK4 kernel: the equations of motion of model.md section 3, force by force, for up to
+//! [`LANES`] designs at once, with the output channels, peaks and comfort sums recorded on the
+//! grid, and the choice of the widest vector unit the CPU has.
+
+use crate::design::{SuspensionDesign, SuspensionKind};
+use crate::model::{N_DOF, N_STATE, dof};
+use crate::vehicle::{N_CORNERS, VehicleParams};
+
+use super::lanes::{V, flat, flat_mut};
+use super::{LANES, N_CHANNELS, PreparedScenario, Response, Trace, channel, sums};
+
+/// Vehicle constants the kernel needs, with reciprocals precomputed.
+struct KernelConsts {
+    alpha: [f64; N_CORNERS],
+    beta: [f64; N_CORNERS],
+    lever_pitch: [f64; N_CORNERS],
+    lever_roll: [f64; N_CORNERS],
+    k_tyre: f64,
+    inv_m_c: f64,
+    inv_m_s: f64,
+    inv_i_sy: f64,
+    inv_i_sx: f64,
+    inv_m_wheel: f64,
+}
+
+impl KernelConsts {
+    fn new(v: &VehicleParams) -> Self {
+        Self {
+            alpha: v.pitch_levers(),
+            beta: v.roll_levers(),
+            // Generalised-force levers: theta gets +l_f at the front, -l_r at the rear; phi gets -beta.
+            lever_pitch: v.pitch_levers().map(|a| -a),
+            lever_roll: v.roll_levers().map(|b| -b),
+            k_tyre: v.k_tyre,
+            inv_m_c: 1.0 / v.m_c,
+            inv_m_s: 1.0 / v.m_s,
+            inv_i_sy: 1.0 / v.i_sy,
+            inv_i_sx: 1.0 / v.i_sx,
+            inv_m_wheel: 1.0 / v.m_wheel,
+        }
+    }
+}
+
+type State = [V; N_STATE];
+type Outputs = [V; N_CHANNELS];
+
+/// Designs laid out one per lane.
+struct LaneDesigns {
+    k: [V; N_CORNERS],
+    c: [V; N_CORNERS],
+    g: [V; N_CORNERS],
+    k_seat: V,
+    c_seat: V,
+    r_x: V,
+    r_y: V,
+}
+
+impl LaneDesigns {
+    /// Packs up to LANES designs; empty lanes repeat the last design (their results are dropped).
+    fn pack(designs: &[SuspensionDesign]) -> Self {
+        assert!(!designs.is_empty() && designs.len() <= LANES);
+        let lanes =
+            |f: &dyn Fn(&SuspensionDesign) -> f64| V(std::array::from_fn(|l| f(&designs[l.min(designs.len() - 1)])));
+        Self {
+            k: std::array::from_fn(|i| lanes(&|d| d.k[i])),
+            c: std::array::from_fn(|i| lanes(&|d| d.c[i])),
+            g: std::array::from_fn(|i| lanes(&|d| d.g[i])),
+            k_seat: lanes(&|d| d.k_seat),
+            c_seat: lanes(&|d| d.c_seat),
+            r_x: lanes(&|d| d.r_x),
+            r_y: lanes(&|d| d.r_y),
+        }
+    }
+}
+
+const LAW_PASSIVE: u8 = 0;
+const LAW_ACTIVE: u8 = 1;
+const LAW_SEMI_ACTIVE: u8 = 2;
+
+/// The equations of motion of model.md section 3, force by force, for every lane:
+/// writes x' into `dx` and, when `OUT`, the output channels into `out`.
+#[inline(always)]
+fn rhs<const LAW: u8, const OUT: bool>(
+    kc: &KernelConsts,
+    d: &LaneDesigns,
+    x: &State,
+    road: &[f64; N_CORNERS],
+    dx: &mut State,
+    out: &mut Outputs,
+) {
+    const VEL: usize = N_DOF;
+    let (z_c, z_s, theta, phi) = (x[dof::SEAT], x[dof::BODY], x[dof::PITCH], x[dof::ROLL]);
+    let (v_c, v_s, omega_pitch, omega_roll) =
+        (x[VEL + dof::SEAT], x[VEL + dof::BODY], x[VEL + dof::PITCH], x[VEL + dof::ROLL]);
+    let mut corner_force = [V::ZERO; N_CORNERS];
+    let mut power_in = V::ZERO;
+    for i in 0..N_CORNERS {
+        let w = dof::WHEELS[i];
+        let z_corner = phi.mul_add_s(kc.beta[i], theta.mul_add_s(kc.alpha[i], z_s));
+        let v_corner = omega_roll.mul_add_s(kc.beta[i], omega_pitch.mul_add_s(kc.alpha[i], v_s));
+        let deflection = z_corner - x[w];
+        let v_rel = v_corner - x[VEL + w];
+        let spring_damper = d.k[i].mul_add(deflection, d.c[i] * v_rel);
+        let actuator = match LAW {
+            LAW_PASSIVE => V::ZERO,
+            LAW_ACTIVE => d.g[i] * v_corner,
+            // Redfield: the skyhook force only where it dissipates (F_a V_r > 0).
+            _ => (d.g[i] * v_corner).where_product_positive(v_corner, v_rel),
+        };
+        let force = spring_damper + actuator;
+        corner_force[i] = force;
+        let tyre_deflection = x[w] - road[i];
+        dx[VEL + w] = tyre_deflection.mul_add_s(-kc.k_tyre, force) * kc.inv_m_wheel;
+        if OUT {
+            out[channel::SUSPENSION[i]] = deflection;
+            out[channel::TYRE[i]] = tyre_deflection;
+            if LAW != LAW_PASSIVE {
+                power_in = power_in.max(-(actuator * v_rel));
+            }
+        }
+    }
+    let z_seat_point = d.r_y.mul_add(phi, (-d.r_x).mul_add(theta, z_s));
+    let v_seat_point = d.r_y.mul_add(omega_roll, (-d.r_x).mul_add(omega_pitch, v_s));
+    let seat_force = d.k_seat.mul_add(z_c - z_seat_point, d.c_seat * (v_c - v_seat_point));
+    let [f11, f12, f21, f22] = corner_force;
+    let acc_seat = -seat_force * kc.inv_m_c;
+    let acc_body = (seat_force - (f11 + f12 + f21 + f22)) * kc.inv_m_s;
+    let moment = |lever: &[f64; N_CORNERS], seat: V| {
+        f22.mul_add_s(lever[3], f21.mul_add_s(lever[2], f12.mul_add_s(lever[1], f11.mul_add_s(lever[0], seat))))
+    };
+    let acc_pitch = moment(&kc.lever_pitch, -(d.r_x * seat_force)) * kc.inv_i_sy;
+    let acc_roll = moment(&kc.lever_roll, d.r_y * seat_force) * kc.inv_i_sx;
+    dx[VEL + dof::SEAT] = acc_seat;
+    dx[VEL + dof::BODY] = acc_body;
+    dx[VEL + dof::PITCH] = acc_pitch;
+    dx[VEL + dof::ROLL] = acc_roll;
+    dx[..N_DOF].copy_from_slice(&x[VEL..]);
+    if OUT {
+        out[channel::SEAT_ACC] = acc_seat;
+        out[channel::BODY_ACC] = acc_body;
+        out[channel::PITCH_ACC] = acc_pitch;
+        out[channel::ROLL] = phi;
+        out[channel::PITCH] = theta;
+        out[channel::ACTUATOR_POWER] = power_in;
+    }
+}
+
+/// Receives the state and outputs at every grid point (a trace keeps lane 0).
+trait Recorder {
+    fn record(&mut self, k: usize, x: &State, out: &Outputs);
+}
+
+struct NoRecorder;
+impl Recorder for NoRecorder {
+    #[inline(always)]
+    fn record(&mut self, _: usize, _: &State, _: &Outputs) {}
+}
+
+impl Recorder for (&mut Trace, f64) {
+    fn record(&mut self, k: usize, x: &State, out: &Outputs) {
+        self.0.t_s.push(k as f64 * self.1);
+        self.0.channels.push(std::array::from_fn(|c| out[c].0[0]));
+        self.0.states.push(std::array::from_fn(|s| x[s].0[0]));
+    }
+}
+
+#[inline(always)]
+fn update_peaks(peaks: &mut Outputs, out: &Outputs) {
+    // Every channel but the last (actuator power) peaks in absolute value.
+    let split = channel::ACTUATOR_POWER * LANES;
+    let (peaks, out) = (flat_mut(peaks), flat(out));
+    for (p, o) in peaks[..split].iter_mut().zip(&out[..split]) {
+        *p = p.max(o.abs());
+    }
+    for (p, o) in peaks[split..].iter_mut().zip(&out[split..]) {
+        *p = p.max(*o);
+    }
+}
+
+/// x + h k, state by state.
+#[inline(always)]
+fn axpy(x: &State, h: f64, k: &State) -> State {
+    let mut r = [V::ZERO; N_STATE];
+    for ((r, x), k) in flat_mut(&mut r).iter_mut().zip(flat(x)).zip(flat(k)) {
+        *r = h.mul_add(*k, *x);
+    }
+    r
+}
+
+/// The Wk filter's state and the comfort sums, lane by lane.
+struct ComfortLanes {
+    sections: [crate::comfort::Biquad; 4],
+    z: [[V; 2]; 4],
+    sums: [V; sums::COUNT],
+}
+
+impl ComfortLanes {
+    fn new(dt_s: f64) -> Self {
+        Self { sections: crate::comfort::wk_digital(dt_s), z: [[V::ZERO; 2]; 4], sums: [V::ZERO; sums::COUNT] }
+    }
+
+    /// Adds one grid point (same arithmetic as `comfort::filter`, lane by lane).
+    #[inline(always)]
+    fn add(&mut self, out: &Outputs) {
+        let a = out[channel::SEAT_ACC];
+        let mut y = a;
+        for (s, z) in self.sections.iter().zip(self.z.iter_mut()) {
+            let x = y;
+            y = x * s.b[0] + z[0];
+            z[0] = x * s.b[1] - y * s.a[0] + z[1];
+            z[1] = x * s.b[2] - y * s.a[1];
+        }
+        let y2 = y * y;
+        self.sums[sums::SEAT_ACC_SQ] = self.sums[sums::SEAT_ACC_SQ] + a * a;
+        self.sums[sums::WEIGHTED_SQ] = self.sums[sums::WEIGHTED_SQ] + y2;
+        self.sums[sums::WEIGHTED_4] = self.sums[sums::WEIGHTED_4] + y2 * y2;
+        for (i, &c) in channel::TYRE.iter().enumerate() {
+            let t = out[c];
+            self.sums[sums::TYRE_SQ[i]] = self.sums[sums::TYRE_SQ[i]] + t * t;
+        }
+    }
+}
+
+/// RK4 over the whole grid for up to LANES designs; returns the peaks and sums per lane.
+#[inline(always)]
+fn rk4_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
+    prep: &PreparedScenario,
+    kc: &KernelConsts,
+    d: &LaneDesigns,
+    x0: &State,
+    rec: &mut R,
+) -> (Outputs, [V; sums::COUNT]) {
+    let h = prep.dt_s();
+    let (h2, h6) = (0.5 * h, h / 6.0);
+    let mut x = *x0;
+    let (mut k1, mut k2, mut k3, mut k4) =
+        ([V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE]);
+    let mut out = [V::ZERO; N_CHANNELS];
+    let mut scratch = [V::ZERO; N_CHANNELS];
+    let mut peaks = [V::ZERO; N_CHANNELS];
+    let mut comfort = ComfortLanes::new(h);
+    let road = &prep.road_half_steps;
+    for k in 0..prep.n_steps {
+        rhs::<LAW, true>(kc, d, &x, &road[2 * k], &mut k1, &mut out);
+        update_peaks(&mut peaks, &out);
+        if COMFORT {
+            comfort.add(&out);
+        }
+        rec.record(k, &x, &out);
+        rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k1), &road[2 * k + 1], &mut k2, &mut scratch);
+        rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k2), &road[2 * k + 1], &mut k3, &mut scratch);
+        rhs::<LAW, false>(kc, d, &axpy(&x, h, &k3), &road[2 * k + 2], &mut k4, &mut scratch);
+        let (f1, f2, f3, f4) = (flat(&k1), flat(&k2), flat(&k3), flat(&k4));
+        for (i, x) in flat_mut(&mut x).iter_mut().enumerate() {
+            *x = h6.mul_add((f2[i] + f3[i]).mul_add(2.0, f1[i] + f4[i]), *x);
+        }
+    }
+    rhs::<LAW, true>(kc, d, &x, &road[2 * prep.n_steps], &mut k1, &mut out);
+    update_peaks(&mut peaks, &out);
+    if COMFORT {
+        comfort.add(&out);
+    }
+    rec.record(prep.n_steps, &x, &out);
+    // A run that blew up reports NaN, never a plausible-looking peak.
+    for l in 0..LANES {
+        if !x.iter().all(|s| s.0[l].is_finite()) {
+            for v in peaks.iter_mut().chain(comfort.sums.iter_mut()) {
+                v.0[l] = f64::NAN;
+            }
+        }
+    }
+    (peaks, comfort.sums)
+}
+
+macro_rules! with_law {
+    ($kind:expr, $comfort:expr, $f:ident, $($arg:expr),*) => {
+        match ($kind, $comfort) {
+            (SuspensionKind::Passive, false) => $f::<LAW_PASSIVE, false, _>($($arg),*),
+            (SuspensionKind::Active, false) => $f::<LAW_ACTIVE, false, _>($($arg),*),
+            (SuspensionKind::SemiActive, false) => $f::<LAW_SEMI_ACTIVE, false, _>($($arg),*),
+            (SuspensionKind::Passive, true) => $f::<LAW_PASSIVE, true, _>($($arg),*),
+            (SuspensionKind::Active, true) => $f::<LAW_ACTIVE, true, _>($($arg),*),
+            (SuspensionKind::SemiActive, true) => $f::<LAW_SEMI_ACTIVE, true, _>($($arg),*),
+        }
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+fn rk4_lanes_avx512<const LAW: u8, const COMFORT: bool, R: Recorder>(
+    prep: &PreparedScenario,
+    kc: &KernelConsts,
+    d: &LaneDesigns,
+    x0: &State,
+    rec: &mut R,
+) -> (Outputs, [V; sums::COUNT]) {
+    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn rk4_lanes_avx2<const LAW: u8, const COMFORT: bool, R: Recorder>(
+    prep: &PreparedScenario,
+    kc: &KernelConsts,
+    d: &LaneDesigns,
+    x0: &State,
+    rec: &mut R,
+) -> (Outputs, [V; sums::COUNT]) {
+    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
+}
+
+fn rk4_portable<const LAW: u8, const COMFORT: bool, R: Recorder>(
+    prep: &PreparedScenario,
+    kc: &KernelConsts,
+    d: &LaneDesigns,
+    x0: &State,
+    rec: &mut R,
+) -> (Outputs, [V; sums::COUNT]) {
+    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
+}
+
+/// Picks the widest vector unit this CPU has. The arithmetic is the same in every variant (every
+/// product is fused exactly where the source says `mul_add`, and nowhere else), so the results are
+/// bit-identical whichever runs.
+fn rk4_dispatch<R: Recorder>(
+    kind: SuspensionKind,
+    prep: &PreparedScenario,
+    kc: &KernelConsts,
+    d: &LaneDesigns,
+    x0: &State,
+    rec: &mut R,
+) -> (Outputs, [V; sums::COUNT]) {
+    let comfort = prep.comfort;
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+            // SAFETY: the features the function is compiled for were just detected.
+            return unsafe { with_law!(kind, comfort, rk4_lanes_avx512, prep, kc, d, x0, rec) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: as above.
+            return unsafe { with_law!(kind, comfort, rk4_lanes_avx2, prep, kc, d, x0, rec) };
+        }
+    }
+    with_law!(kind, comfort, rk4_portable, prep, kc, d, x0, rec)
+}
+
+fn lanes_from_state(x0: &[f64; N_STATE]) -> State {
+    x0.map(V::splat)
+}
+
+/// Simulates many designs from rest, [`LANES`] at a time; results in the order of `designs`.
+pub(super) fn simulate(prep: &PreparedScenario, kind: SuspensionKind, designs: &[SuspensionDesign]) -> Vec<Response> {
+    let kc = KernelConsts::new(&prep.scenario.vehicle);
+    let x0 = [V::ZERO; N_STATE];
+    let mut responses = Vec::with_capacity(designs.len());
+    for chunk in designs.chunks(LANES) {
+        let (peaks, sums) = rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &x0, &mut NoRecorder);
+        responses.extend((0..chunk.len()).map(|l| Response {
+            peaks: std::array::from_fn(|c| peaks[c].0[l]),
+            sums: prep.comfort.then(|| std::array::from_fn(|c| sums[c].0[l])),
+            samples: prep.n_steps + 1,
+            dt_s: prep.dt_s(),
+        }));
+    }
+    responses
+}
+
+/// Simulates one design from `x0`, recording its time histories into `trace`.
+pub(super) fn simulate_traced(
+    prep: &PreparedScenario,
+    kind: SuspensionKind,
+    design: &SuspensionDesign,
+    x0: &[f64; N_STATE],
+    trace: &mut Trace,
+) -> Response {
+    let kc = KernelConsts::new(&prep.scenario.vehicle);
+    let d = LaneDesigns::pack(std::slice::from_ref(design));
+    let (peaks, sums) = rk4_dispatch(kind, prep, &kc, &d, &lanes_from_state(x0), &mut (trace, prep.dt_s()));
+    Response {
+        peaks: std::array::from_fn(|c| peaks[c].0[0]),
+        sums: Some(std::array::from_fn(|c| sums[c].0[0])),
+        samples: prep.n_steps + 1,
+        dt_s: prep.dt_s(),
+    }
+}
+
+/// x' of one design, through the kernel's right-hand side.
+pub(super) fn derivative(
+    kind: SuspensionKind,
+    vehicle: &VehicleParams,
+    design: &SuspensionDesign,
+    x: &[f64; N_STATE],
+    road: &[f64; N_CORNERS],
+) -> [f64; N_STATE] {
+    let kc = KernelConsts::new(vehicle);
+    let d = LaneDesigns::pack(std::slice::from_ref(design));
+    let (mut dx, mut out) = ([V::ZERO; N_STATE], [V::ZERO; N_CHANNELS]);
+    let x = lanes_from_state(x);
+    match kind {
+        SuspensionKind::Passive => rhs::<LAW_PASSIVE, false>(&kc, &d, &x, road, &mut dx, &mut out),
+        SuspensionKind::Active => rhs::<LAW_ACTIVE, false>(&kc, &d, &x, road, &mut dx, &mut out),
+        SuspensionKind::SemiActive => rhs::<LAW_SEMI_ACTIVE, false>(&kc, &d, &x, road, &mut dx, &mut out),
+    }
+    dx.map(|v| v.0[0])
+}

@@ -1,0 +1,135 @@
+//! Everything a simulation needs besides the design: car, road, speed and time grid, and the road
+//! sampled once on the half-step grid for every design to reuse.
+
+use serde::{Deserialize, Serialize};
+
+use crate::road::{RoadError, RoadProfile};
+use crate::vehicle::{N_CORNERS, VehicleError, VehicleParams};
+
+/// How the equations of motion are stepped.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Integrator {
+    /// Classical fixed-step Runge-Kutta 4 (all laws).
+    #[default]
+    Rk4,
+    /// Exact discretisation by matrix exponential with first-order-hold road input
+    /// (passive and active only; the reference the RK4 kernel is checked against).
+    Exact,
+}
+
+/// Length and step of a simulation (the `[simulation]` table of a config file).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSettings {
+    /// Simulated time, s.
+    pub t_end_s: f64,
+    /// Fixed step, s; peaks are taken on this grid.
+    pub dt_s: f64,
+    pub integrator: Integrator,
+}
+
+impl Default for SimSettings {
+    fn default() -> Self {
+        Self { t_end_s: 5.0, dt_s: 1e-3, integrator: Integrator::Rk4 }
+    }
+}
+
+/// Everything a simulation needs besides the design: car, road, speed and time grid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scenario {
+    pub vehicle: VehicleParams,
+    pub road: RoadProfile,
+    pub speed_mps: f64,
+    pub sim: SimSettings,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            vehicle: VehicleParams::default(),
+            road: RoadProfile::default_double_bump(),
+            speed_mps: 20.0,
+            sim: SimSettings::default(),
+        }
+    }
+}
+
+impl Scenario {
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        self.vehicle.validate()?;
+        self.road.validate()?;
+        let SimSettings { t_end_s, dt_s, .. } = self.sim;
+        if !(self.speed_mps.is_finite() && self.speed_mps > 0.0) {
+            return Err(ScenarioError::Speed(self.speed_mps));
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(ScenarioError::Dt(dt_s));
+        }
+        if !(t_end_s.is_finite() && t_end_s > dt_s) {
+            return Err(ScenarioError::TEnd { t_end_s, dt_s });
+        }
+        if t_end_s / dt_s > 1e8 {
+            return Err(ScenarioError::TooManySteps(t_end_s / dt_s));
+        }
+        Ok(())
+    }
+
+    /// Samples the road once for the whole time grid; reuse the result for every design.
+    pub fn prepare(&self) -> Result<PreparedScenario, ScenarioError> {
+        self.validate()?;
+        let n_steps = (self.sim.t_end_s / self.sim.dt_s - 1e-9).ceil() as usize;
+        let half = 0.5 * self.sim.dt_s;
+        let sampler = crate::road::RoadSampler::new(&self.road);
+        let road_half_steps =
+            (0..=2 * n_steps).map(|i| sampler.wheel_heights(&self.vehicle, self.speed_mps, i as f64 * half)).collect();
+        Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps, comfort: false })
+    }
+}
+
+/// A scenario with its road sampled on the half-step grid.
+#[derive(Clone, Debug)]
+pub struct PreparedScenario {
+    pub scenario: Scenario,
+    /// Number of steps; the grid is t_k = k dt for k = 0..=n_steps.
+    pub n_steps: usize,
+    /// Road heights under the wheels at t = i dt / 2, i = 0..=2 n_steps.
+    pub(super) road_half_steps: Vec<[f64; N_CORNERS]>,
+    /// Also compute the comfort sums (Wk filter, r.m.s., VDV); about 10 % more work per step.
+    pub comfort: bool,
+}
+
+impl PreparedScenario {
+    /// The same scenario, computing the comfort sums (Wk filter, r.m.s., VDV) or not.
+    pub fn with_comfort(self, comfort: bool) -> Self {
+        Self { comfort, ..self }
+    }
+
+    pub fn dt_s(&self) -> f64 {
+        self.scenario.sim.dt_s
+    }
+
+    /// Road heights at grid point k (t = k dt).
+    pub fn road_at_step(&self, k: usize) -> [f64; N_CORNERS] {
+        self.road_half_steps[2 * k]
+    }
+}
+
+/// A scenario that cannot be simulated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    #[error(transparent)]
+    Vehicle(#[from] VehicleError),
+    #[error(transparent)]
+    Road(#[from] RoadError),
+    #[error("speed must be a finite positive number of m/s, got {0}")]
+    Speed(f64),
+    #[error("dt must be > 0, got {0}")]
+    Dt(f64),
+    #[error("t_end must be greater than dt ({dt_s} s), got {t_end_s}")]
+    TEnd { t_end_s: f64, dt_s: f64 },
+    #[error("t_end / dt = {0} steps is more than 1e8")]
+    TooManySteps(f64),
+    #[error("the exact integrator needs a linear law; use rk4 for semi-active")]
+    ExactNeedsLinearLaw,
+}
