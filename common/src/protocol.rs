@@ -101,6 +101,24 @@ pub fn valid_worker_name(name: &str) -> bool {
         && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_' || b == b'.')
 }
 
+/// A worker's name made to certify a secret `key`: `label-` and 16 hex digits of the key's
+/// SHA-256. The dispatcher takes pulls under a name only with the key it certifies, so nobody who
+/// has merely seen a name (in a liveliness token) can pull, hand in or hold leases under it.
+pub fn certified_name(label: &str, key: u128) -> String {
+    format!("{label}-{}", key_digest(key))
+}
+
+/// Whether `name` was made by [`certified_name`] for `key`.
+pub fn name_certifies(name: &str, key: u128) -> bool {
+    name.rsplit_once('-').is_some_and(|(_, digest)| digest == key_digest(key))
+}
+
+fn key_digest(key: u128) -> String {
+    use sha2::Digest;
+    let hash = sha2::Sha256::digest(key.to_le_bytes());
+    hash[..8].iter().map(|b| format!("{b:02x}")).collect()
+}
+
 /// Text from the wire made safe for a log line: at most `max_chars` characters, control and
 /// non-ASCII characters escaped, and the original length named when it was cut.
 pub fn printable(text: &str, max_chars: usize) -> String {
@@ -160,8 +178,10 @@ pub struct ResultBatch {
 /// A worker asks for work (and hands in its last results).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PullRequest {
-    /// The worker incarnation's id (as in its liveliness token).
+    /// The worker incarnation's id (as in its liveliness token), made by [`certified_name`].
     pub worker: String,
+    /// The secret the name certifies: proof that this pull comes from the worker of that name.
+    pub key: u128,
     /// Evaluation threads the worker has (a claim: clamped to 1..=[`limits::MAX_THREADS`]).
     pub threads: u32,
     /// Digest of the problem the worker evaluates (from the run's meta).
@@ -295,7 +315,8 @@ mod tests {
     fn samples() -> Vec<Message> {
         vec![
             Message::Pull(PullRequest {
-                worker: "host-1-abc".into(),
+                worker: certified_name("host-1", 77),
+                key: 77,
                 threads: 2,
                 problem_digest: 42,
                 seconds_per_candidate: 1e-4,
@@ -397,5 +418,15 @@ mod tests {
         let reason = bounded_reason("\u{e9}".repeat(500));
         assert!(reason.len() <= limits::MAX_REASON_BYTES && reason.chars().all(|c| c == '\u{e9}'));
         assert_eq!(LeaseId(255).to_string(), format!("{}ff", "0".repeat(30)));
+    }
+
+    #[test]
+    fn a_name_certifies_only_its_own_key() {
+        let name = certified_name("host-12", 0xfeed);
+        assert!(valid_worker_name(&name) && name.starts_with("host-12-") && name.len() == 8 + 16);
+        assert!(name_certifies(&name, 0xfeed));
+        assert!(!name_certifies(&name, 0xfeee));
+        assert!(!name_certifies("host-12", 0xfeed));
+        assert!(!name_certifies(&certified_name("other", 0xfeed).replace("other", "host-12x"), 0xfee));
     }
 }

@@ -6,7 +6,7 @@ mod support;
 use std::time::Duration;
 
 use common::problems::{Evaluation, Scores};
-use common::protocol::{LeaseId, Message, ResultBatch, ResultItem, limits};
+use common::protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, limits};
 use coordinator::bus::dispatcher::{Action, DispatchSettings, Event, Source};
 use support::*;
 
@@ -45,7 +45,7 @@ fn an_honest_worker_completes_generations_and_each_candidate_is_recorded_once() 
     assert_eq!(h.d.counters().results, 150);
     assert!(h.d.counters().refused.is_empty(), "{:?}", h.d.counters().refused);
     for r in &h.records {
-        assert!(matches!(&r.source, Source::Lease { worker, .. } if &**worker == "w1"));
+        assert!(matches!(&r.source, Source::Lease { worker, .. } if **worker == name("w1")));
     }
 }
 
@@ -277,10 +277,20 @@ fn a_late_result_from_an_overdue_lease_is_still_taken_first_result_wins() {
 #[test]
 fn a_worker_that_vanishes_loses_its_lease_to_others_and_a_killer_candidate_is_marked_failed() {
     let mut h = Harness::new(DispatchSettings::default());
-    h.generation(1, 3);
+    // Three workers earn a track record in a first generation: only deaths of such workers can
+    // mark a candidate failed (names that were never seen to deliver could be vanishing on purpose).
+    for round in 0..3 {
+        h.appear(&format!("w{round}"));
+    }
+    h.generation(1, 30);
+    let names: Vec<String> = (0..3).map(|round| format!("w{round}")).collect();
+    let leases: Vec<LeaseReply> = names.iter().map(|n| h.pull_lease(request(n, None)).expect("lease")).collect();
+    for (name, lease) in names.iter().zip(&leases) {
+        h.pull(request(name, Some(results(lease.lease, &lease.items))));
+    }
+    h.generation(2, 3);
     for round in 0..3 {
         let name = format!("w{round}");
-        h.appear(&name);
         let lease = h.pull_lease(request(&name, None)).expect("lease");
         if round > 0 {
             assert_eq!(lease.items.len(), 1, "a candidate that lost a worker goes out alone");
@@ -307,7 +317,11 @@ fn the_watchdog_requeues_a_stalled_generation_and_says_who_held_it() {
     h.advance(Duration::from_secs(2));
     assert_eq!(h.stalls, 1);
     assert!(h.d.status().stalled);
-    assert!(h.logs.iter().any(|l| l.contains("stalled") && l.contains("stuck (2)")), "{:?}", h.logs);
+    assert!(
+        h.logs.iter().any(|l| l.contains("stalled") && l.contains(&format!("{} (2)", name("stuck")))),
+        "{:?}",
+        h.logs
+    );
     assert_eq!(h.d.counters().requeued_stalled, 2);
     // A result clears it.
     h.appear("helper");

@@ -65,6 +65,8 @@ enum Op {
     TokenFlood(u8),
     /// A pull from a name with no token.
     Tokenless,
+    /// A pull under another worker's name, without its key, handing in forged results.
+    Impersonate(usize),
 }
 
 fn op() -> impl Strategy<Value = Op> {
@@ -90,6 +92,7 @@ fn op() -> impl Strategy<Value = Op> {
         1 => any::<u8>().prop_map(Op::Absurd),
         1 => any::<u8>().prop_map(Op::TokenFlood),
         1 => Just(Op::Tokenless),
+        1 => (0usize..16).prop_map(Op::Impersonate),
     ]
 }
 
@@ -186,9 +189,10 @@ impl World {
     /// checks as the bus would (a token exists for living workers and flooded fakes).
     fn learn_leases(&mut self) {
         for name in std::mem::take(&mut self.h.token_checks) {
-            let alive = self.actors.iter().any(|a| a.alive && a.name == name) || self.fakes.contains(&name);
+            let alive =
+                self.actors.iter().any(|a| a.alive && support::name(&a.name) == name) || self.fakes.contains(&name);
             if alive {
-                self.h.appear(&name);
+                self.h.handle(Event::WorkerAppeared { name });
             }
         }
         for (pull, action) in &self.h.answers {
@@ -308,7 +312,8 @@ impl World {
             }
             Op::ForgeOthersLease(a) => {
                 let me = self.actors.get(a % n).map(|x| x.name.clone()).unwrap_or_default();
-                if let Some((&id, (_, items))) = self.issued.iter().find(|(_, (owner, _))| *owner != me) {
+                let certified = support::name(&me);
+                if let Some((&id, (_, items))) = self.issued.iter().find(|(_, (owner, _))| *owner != certified) {
                     let items: Vec<u32> = items.iter().map(|&(_, i)| i).collect();
                     let batch = self.forged(id, items.into_iter());
                     self.send(request(&me, Some(batch)));
@@ -374,8 +379,15 @@ impl World {
                     self.flood += 1;
                     let name = format!("fake{}", self.flood);
                     self.h.appear(&name);
-                    self.fakes.insert(name);
+                    self.fakes.insert(support::name(&name));
                 }
+            }
+            Op::Impersonate(a) => {
+                let victim = self.actors.get(a % n).map(|x| x.name.clone()).unwrap_or_else(|| "w0".into());
+                let lease = self.issued.keys().next().copied().unwrap_or(LeaseId(1));
+                let mut r = request(&victim, Some(self.forged(lease, 0..self.n_items)));
+                r.key ^= 1;
+                self.send(r);
             }
             Op::Tokenless => {
                 self.flood += 1;

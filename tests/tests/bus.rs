@@ -173,6 +173,7 @@ async fn rogue_requests(port: u16, run: &str) -> Vec<String> {
     let session = zenoh::open(config).await.unwrap();
     let pull = protocol::encode(&protocol::Message::Pull(protocol::PullRequest {
         worker: "rogue".into(),
+        key: 0,
         threads: 1,
         problem_digest: 0,
         seconds_per_candidate: 0.0,

@@ -91,9 +91,16 @@ async fn send(session: &zenoh::Session, run: &str, bytes: Vec<u8>, timeout: Dura
     out
 }
 
-fn pull(worker: &str, spc: f64, threads: u32, digest: u64, results: Option<ResultBatch>) -> Vec<u8> {
+/// A name and the key it certifies, as any client can make for itself.
+fn me(base: &str) -> (String, u128) {
+    let key = 0x5eed_0000 + base.len() as u128;
+    (protocol::certified_name(base, key), key)
+}
+
+fn pull((worker, key): (&str, u128), spc: f64, threads: u32, digest: u64, results: Option<ResultBatch>) -> Vec<u8> {
     protocol::encode(&Message::Pull(PullRequest {
         worker: worker.into(),
+        key,
         threads,
         problem_digest: digest,
         seconds_per_candidate: spc,
@@ -179,14 +186,16 @@ where
 fn absurd_claims_and_a_hoarder_with_a_token_neither_crash_nor_stall_the_run() {
     let s = Scenario::start("absurd", ZDT1);
     let digest = digest_of(&s.hostile, &s.run);
-    let _token = s.hostile.token(&keys::worker(&s.run, "mallory"));
+    let (mallory, key) = me("mallory");
+    let _token = s.hostile.token(&keys::worker(&s.run, &mallory));
     let stop = Arc::new(AtomicBool::new(false));
     in_background(&s, &stop, move |session, run, stop| async move {
         let claims = [1e300, 1e15, f64::MAX, f64::INFINITY, f64::NAN, -1.0, f64::NEG_INFINITY];
         while !stop.load(Ordering::SeqCst) {
             for spc in claims {
                 // Takes whatever lease it gets and never hands it back.
-                send(&session, &run, pull("mallory", spc, u32::MAX, digest, None), Duration::from_secs(2)).await;
+                let request = pull((&mallory, key), spc, u32::MAX, digest, None);
+                send(&session, &run, request, Duration::from_secs(2)).await;
             }
         }
     });
@@ -213,7 +222,7 @@ fn results_forged_under_another_workers_name_and_a_lease_never_issued_are_refuse
     let forged_as_victim = Arc::new(AtomicBool::new(false));
     let as_victim = forged_as_victim.clone();
     in_background(&s, &stop, move |session, run, stop| async move {
-        let mut victim = "somebody".to_string();
+        let (mut victim, key) = me("somebody");
         let mut lease = 1u128;
         while !stop.load(Ordering::SeqCst) {
             if let Ok(Some(sample)) = tokens.try_recv()
@@ -232,8 +241,8 @@ fn results_forged_under_another_workers_name_and_a_lease_never_issued_are_refuse
                     })
                     .collect();
                 let batch = ResultBatch { lease: LeaseId(lease), items };
-                send(&session, &run, pull(&victim, 0.0, 1, digest, Some(batch)), Duration::from_secs(2)).await;
-                as_victim.fetch_or(victim != "somebody", Ordering::SeqCst);
+                send(&session, &run, pull((&victim, key), 0.0, 1, digest, Some(batch)), Duration::from_secs(2)).await;
+                as_victim.fetch_or(!victim.starts_with("somebody-"), Ordering::SeqCst);
             }
         }
     });
@@ -242,6 +251,7 @@ fn results_forged_under_another_workers_name_and_a_lease_never_issued_are_refuse
     let (t, _, _) = s.finish(ZDT1, &stop);
     assert!(count(&t, &["refused", "unknown-lease"]) > 0, "{t}");
     assert!(forged_as_victim.load(Ordering::SeqCst), "the forger never learned the honest worker's name");
+    assert!(count(&t, &["refused", "not-name-holder"]) > 0, "pulls under the victim's name without its key: {t}");
     assert_eq!(count(&t, &["results"]), 200, "{t}");
 }
 
@@ -249,13 +259,14 @@ fn results_forged_under_another_workers_name_and_a_lease_never_issued_are_refuse
 fn leases_handed_back_empty_are_requeued_at_once() {
     let s = Scenario::start("empty", ZDT1);
     let digest = digest_of(&s.hostile, &s.run);
-    let _token = s.hostile.token(&keys::worker(&s.run, "empty"));
+    let (empty, key) = me("empty");
+    let _token = s.hostile.token(&keys::worker(&s.run, &empty));
     let stop = Arc::new(AtomicBool::new(false));
     in_background(&s, &stop, move |session, run, stop| async move {
         let mut back = None;
         while !stop.load(Ordering::SeqCst) {
-            let answers =
-                send(&session, &run, pull("empty", 0.0, 1, digest, back.take()), Duration::from_secs(3)).await;
+            let request = pull((&empty, key), 0.0, 1, digest, back.take());
+            let answers = send(&session, &run, request, Duration::from_secs(3)).await;
             if let Some(Ok(Message::Lease(l))) = answers.into_iter().next() {
                 back = Some(ResultBatch { lease: l.lease, items: vec![] });
             }
@@ -279,7 +290,8 @@ fn pulls_without_a_token_get_no_lease_whatever_they_claim() {
         while !stop.load(Ordering::SeqCst) {
             i += 1;
             let name = format!("ghost-{}", i % 50);
-            for a in send(&session, &run, pull(&name, 1e15, 64, digest, None), Duration::from_secs(3)).await {
+            let (name, key) = me(&name);
+            for a in send(&session, &run, pull((&name, key), 1e15, 64, digest, None), Duration::from_secs(3)).await {
                 if matches!(a, Ok(Message::Lease(_))) {
                     got_lease.store(true, Ordering::SeqCst);
                 }
@@ -302,7 +314,7 @@ fn four_hundred_pulls_with_huge_names_neither_bloat_the_coordinator_nor_its_log(
         let attack = |i: usize, length: usize| {
             let (session, run) = (s.hostile.session.clone(), s.run.clone());
             let name = format!("{i}{}", "n".repeat(length));
-            async move { send(&session, &run, pull(&name, 0.0, 1, digest, None), Duration::from_secs(3)).await }
+            async move { send(&session, &run, pull((&name, 0), 0.0, 1, digest, None), Duration::from_secs(3)).await }
         };
         // 1 MB names: over the protocol's limit, dropped by Zenoh before they are reassembled.
         futures_join((0..400).map(|i| attack(i, 1 << 20)).collect()).await;
@@ -427,4 +439,100 @@ fn fake_runs_aborting_problems_and_other_versions_are_skipped_and_workers_serve_
         let log = w.log_text();
         assert!(log.contains("aborts the evaluating process") && log.contains("protocol version"), "{log}");
     }
+}
+
+/// A fake run that answers pulls with `Wait`: once with `retry_after_ms` = u32::MAX (49 days)
+/// and then withdrawn, or for ever with a short wait. Either way the honest worker (not pinned)
+/// must end up serving the real run that starts afterwards.
+fn a_fake_run_that_only_waits(name: &str, retry_after_ms: u32, withdraw: bool) {
+    let dir = scratch(name);
+    let endpoint = endpoint(free_port());
+    let _router = zenohd(&endpoint, None, &dir, "zenohd");
+    let hostile = Hostile::connect(&endpoint);
+    let fake = format!("{:032x}", 0xfeedu128);
+    let problem = ProblemSpec::Benchmark(common::problems::Benchmark::Zdt1);
+    let meta = protocol::encode(&Message::Meta(RunMeta {
+        run: fake.clone(),
+        problem_digest: protocol::problem_digest(&problem),
+        problem,
+    }));
+    let wait = protocol::encode(&Message::Wait(common::protocol::WaitReply { acked: None, retry_after_ms }));
+    let (token, tasks) = hostile.rt.block_on(async {
+        let s = &hostile.session;
+        let m = s.declare_queryable(keys::meta(&fake)).await.unwrap();
+        let p = s.declare_queryable(keys::pull(&fake)).await.unwrap();
+        let t1 = tokio::spawn(async move {
+            while let Ok(q) = m.recv_async().await {
+                let _ = q.reply(q.key_expr().clone(), meta.clone()).await;
+            }
+        });
+        let t2 = tokio::spawn(async move {
+            while let Ok(q) = p.recv_async().await {
+                let _ = q.reply(q.key_expr().clone(), wait.clone()).await;
+            }
+        });
+        (s.liveliness().declare_token(keys::coordinator(&fake)).await.unwrap(), [t1, t2])
+    });
+    let worker = Proc::spawn("worker", &["--connect", &endpoint, "--threads", "1", "--name", "honest"], &dir, "honest");
+    worker.wait_for_log("serving run", LONG);
+    std::thread::sleep(Duration::from_secs(1));
+    let _keep = if withdraw {
+        drop(token);
+        tasks.iter().for_each(|t| t.abort());
+        None
+    } else {
+        Some((token, tasks))
+    };
+    let out = dir.join("bus");
+    let mut args = vec!["run", "--connect", &endpoint, "--out", out.to_str().unwrap(), "--no-plots"];
+    args.extend(ZDT1);
+    let mut coordinator = Proc::spawn("coordinator", &args, &dir, "coordinator");
+    assert_eq!(coordinator.wait(Duration::from_secs(90)), Some(0), "worker log:\n{}", worker.log_text());
+}
+
+#[test]
+fn a_fake_runs_wait_of_49_days_does_not_put_a_worker_to_sleep() {
+    a_fake_run_that_only_waits("fake-sleep", u32::MAX, true);
+}
+
+#[test]
+fn a_fake_run_that_only_ever_says_wait_loses_the_worker_to_a_real_run() {
+    a_fake_run_that_only_waits("fake-wait", 50, false);
+}
+
+#[test]
+fn two_hundred_silent_fake_runs_do_not_keep_a_worker_from_the_real_one() {
+    let dir = scratch("fake-silent");
+    let endpoint = endpoint(free_port());
+    let _router = zenohd(&endpoint, None, &dir, "zenohd");
+    let hostile = Hostile::connect(&endpoint);
+    let _keep = hostile.rt.block_on(async {
+        let s = &hostile.session;
+        // Takes every meta query, the real run's included, and never answers.
+        let q = s.declare_queryable("suspension-opt/*/meta").await.unwrap();
+        let task = tokio::spawn(async move {
+            let mut kept = Vec::new();
+            while let Ok(query) = q.recv_async().await {
+                kept.push(query);
+                if kept.len() > 10_000 {
+                    kept.clear();
+                }
+            }
+        });
+        let mut tokens = Vec::new();
+        for i in 0..200u128 {
+            tokens.push(
+                s.liveliness().declare_token(keys::coordinator(&format!("{:032x}", 0xfa4e_0000 + i))).await.unwrap(),
+            );
+        }
+        (task, tokens)
+    });
+    let out = dir.join("bus");
+    let mut args = vec!["run", "--connect", &endpoint, "--out", out.to_str().unwrap(), "--no-plots"];
+    args.extend(ZDT1);
+    let mut coordinator = Proc::spawn("coordinator", &args, &dir, "coordinator");
+    std::thread::sleep(Duration::from_secs(1));
+    let worker = Proc::spawn("worker", &["--connect", &endpoint, "--threads", "1", "--name", "honest"], &dir, "honest");
+    assert_eq!(coordinator.wait(Duration::from_secs(60)), Some(0), "worker log:\n{}", worker.log_text());
+    assert!(worker.log_text().lines().count() < 50, "the worker's log:\n{}", worker.log_text());
 }

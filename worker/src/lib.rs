@@ -27,7 +27,7 @@ use zenoh::query::ConsolidationMode;
 
 use common::log_limit::{Level, LogLimiter};
 use common::problems::{Problem, ProblemSpec};
-use common::protocol::{self, Message, PullRequest, ResultBatch, ResultItem, WorkItem, keys, limits};
+use common::protocol::{self, Message, PullRequest, ResultBatch, ResultItem, RunMeta, WorkItem, keys, limits};
 
 /// How a worker serves.
 #[derive(Clone, Debug)]
@@ -100,33 +100,59 @@ fn version_refusal(got: u32) -> RunError {
     ))
 }
 
-/// Runs this worker will not (or not yet) join again, each set bounded: finished runs and
-/// refused runs for good, runs without an answer for a while.
+/// Runs this worker will not (or not yet) join again, each memory bounded: finished runs for
+/// good; runs it could not serve, that gave no meta, or that gave it no work for long while other
+/// runs were on the bus, for a while that doubles each time (an impostor can make a real run look
+/// refused or silent, so nothing but a finished run is avoided forever).
 #[derive(Default)]
 struct RunMemory {
     finished: BoundedSet,
-    refused: BoundedSet,
-    absent: HashMap<String, Instant>,
+    /// Run: (avoided until, how long the last avoidance was).
+    avoided: HashMap<String, (Instant, Duration)>,
 }
 
-/// Retry a run that gave no meta (a coordinator starting, or a token nobody serves) after this.
-const ABSENT_RETRY: Duration = Duration::from_secs(10);
-/// Runs remembered per set.
+/// Runs remembered per memory.
 const REMEMBERED_RUNS: usize = 1024;
+/// The longest a run is avoided for.
+const LONGEST_AVOIDANCE: Duration = Duration::from_secs(600);
 
 impl RunMemory {
     fn excludes(&self, run: &str) -> bool {
-        self.finished.contains(run)
-            || self.refused.contains(run)
-            || self.absent.get(run).is_some_and(|t| t.elapsed() < ABSENT_RETRY)
+        self.finished.contains(run) || self.avoided.get(run).is_some_and(|(until, _)| Instant::now() < *until)
     }
 
-    fn absent(&mut self, run: &str) {
-        if self.absent.len() >= REMEMBERED_RUNS {
-            self.absent.retain(|_, t| t.elapsed() < ABSENT_RETRY);
+    /// Avoids `run` for `first` (or twice as long as the last time, up to [`LONGEST_AVOIDANCE`]).
+    fn avoid(&mut self, run: &str, first: Duration) {
+        let now = Instant::now();
+        if self.avoided.len() >= REMEMBERED_RUNS && !self.avoided.contains_key(run) {
+            self.avoided.retain(|_, (until, _)| now < *until);
+            if self.avoided.len() >= REMEMBERED_RUNS
+                && let Some(soonest) = self.avoided.iter().min_by_key(|(_, (until, _))| *until).map(|(r, _)| r.clone())
+            {
+                self.avoided.remove(&soonest);
+            }
         }
-        if self.absent.len() < REMEMBERED_RUNS {
-            self.absent.insert(run.to_string(), Instant::now());
+        let span = self.avoided.get(run).map_or(first, |(_, last)| (*last * 2).max(first)).min(LONGEST_AVOIDANCE);
+        self.avoided.insert(run.to_string(), (now + span, span));
+    }
+}
+
+/// Warnings about what others on the bus send, written once per kind per 10 s (the rest counted).
+struct Warnings {
+    limiter: LogLimiter,
+    lines: Vec<common::log_limit::LogLine>,
+    started: Instant,
+}
+
+impl Warnings {
+    fn new() -> Self {
+        Self { limiter: LogLimiter::new(Duration::from_secs(10)), lines: Vec::new(), started: Instant::now() }
+    }
+
+    fn warn(&mut self, run: &str, reason: &'static str, text: impl FnOnce() -> String) {
+        self.limiter.log(self.started.elapsed(), Level::Warn, reason, text, &mut self.lines);
+        for line in self.lines.drain(..) {
+            warn!(run = %run, "{}", line.text);
         }
     }
 }
@@ -157,23 +183,24 @@ impl BoundedSet {
 
 type Shutdown<'a> = Pin<&'a mut (dyn Future<Output = ()> + Send)>;
 
-/// A unique id for this worker incarnation: host, process, and random bits.
-fn worker_id(name: Option<&str>) -> String {
+/// A unique id for this worker incarnation (host or `--name`, and process), certifying a fresh
+/// random key that its pulls carry; and the key.
+fn worker_id(name: Option<&str>) -> (String, u128) {
     let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
         .ok()
         .map(|h| h.trim().to_string())
         .filter(|h| !h.is_empty())
         .unwrap_or_else(|| "worker".into());
     let base = name.map(str::to_string).unwrap_or(host);
-    // [A-Za-z0-9._-], at most 40 characters: with the suffix, a valid name of at most 64 bytes.
+    // [A-Za-z0-9._-], at most 32 characters: with the suffixes, a valid name of at most 64 bytes.
     let clean: String = base
         .chars()
-        .take(40)
+        .take(32)
         .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' })
         .collect();
-    let random = std::collections::hash_map::RandomState::new();
-    let bits = std::hash::BuildHasher::hash_one(&random, Instant::now());
-    format!("{clean}-{}-{:08x}", std::process::id(), bits as u32)
+    let mut rng: rand::rngs::StdRng = rand::make_rng();
+    let key = ((rand::Rng::next_u64(&mut rng) as u128) << 64) | rand::Rng::next_u64(&mut rng) as u128;
+    (protocol::certified_name(&format!("{clean}-{}", std::process::id()), key), key)
 }
 
 /// Serves runs until `shutdown` resolves (or, with `once`, the first run served ends).
@@ -188,30 +215,36 @@ pub async fn serve(
     } else {
         options.threads
     };
-    let wid = worker_id(options.name.as_deref());
+    let (wid, key) = worker_id(options.name.as_deref());
     info!(worker = %wid, threads, "worker started");
+    let mut warnings = Warnings::new();
     let mut carry: Option<(String, ResultBatch)> = None;
     let mut last_wait_log: Option<Instant> = None;
     // A finished run's coordinator stays on the bus a moment to tell everyone; do not rejoin it.
     let mut memory = RunMemory::default();
     loop {
-        let run = tokio::select! {
+        let found = tokio::select! {
             _ = shutdown.as_mut() => return Ok(ServeEnd::Shutdown),
-            run = find_run(&session, options.run.as_deref(), &memory) => run,
+            found = find_run(&session, &options, &mut memory, &mut warnings) => found,
         };
-        let Some(run) = run else {
-            if last_wait_log.is_none_or(|t| t.elapsed() > Duration::from_secs(30)) {
-                info!("waiting for a run: no coordinator on the bus");
-                last_wait_log = Some(Instant::now());
+        let (run, served) = match found {
+            Ok(Some(found)) => found,
+            Ok(None) => {
+                if last_wait_log.is_none_or(|t| t.elapsed() > Duration::from_secs(30)) {
+                    info!("waiting for a run: no coordinator on the bus");
+                    last_wait_log = Some(Instant::now());
+                }
+                tokio::select! {
+                    _ = shutdown.as_mut() => return Ok(ServeEnd::Shutdown),
+                    _ = tokio::time::sleep(Duration::from_millis(250)) => continue,
+                }
             }
-            tokio::select! {
-                _ = shutdown.as_mut() => return Ok(ServeEnd::Shutdown),
-                _ = tokio::time::sleep(Duration::from_millis(250)) => continue,
-            }
+            Err(refused @ Refused { .. }) => return Err(refused.into()),
         };
         last_wait_log = None;
         let kept = carry.take().filter(|(r, _)| *r == run).map(|(_, batch)| batch);
-        match serve_run(&session, &run, &wid, threads, &options, kept, shutdown.as_mut()).await {
+        let me = Me { name: &wid, key, threads };
+        match serve_run(&session, &run, served, &me, &options, kept, &mut warnings, shutdown.as_mut()).await {
             Ok(RunEnd::Finished) => {
                 info!(run = %run, "run finished");
                 memory.finished.insert(&run);
@@ -220,7 +253,10 @@ pub async fn serve(
                 }
             }
             Ok(RunEnd::Shutdown) => return Ok(ServeEnd::Shutdown),
-            Ok(RunEnd::NoMeta) => memory.absent(&run),
+            Ok(RunEnd::NoWork) => {
+                info!(run = %run, "no work from this run for a while and other runs are on the bus: trying them");
+                memory.avoid(&run, Duration::from_secs(10));
+            }
             Ok(RunEnd::Lost(unsent)) => {
                 warn!(run = %run, "lost the coordinator; looking for a run again");
                 carry = unsent.map(|b| (run, b));
@@ -230,16 +266,31 @@ pub async fn serve(
                     return Err(Refused { run, reason }.into());
                 }
                 warn!(run = %run, "skipping this run: {reason}");
-                memory.refused.insert(&run);
+                memory.avoid(&run, Duration::from_secs(600));
             }
             Err(RunError::Fatal(e)) => return Err(e),
         }
     }
 }
 
-/// A random active run (or the requested one, once it is active).
-async fn find_run(session: &zenoh::Session, wanted: Option<&str>, memory: &RunMemory) -> Option<String> {
-    let replies = session.liveliness().get(keys::all_coordinators()).timeout(Duration::from_secs(2)).await.ok()?;
+/// Runs a worker looks at at once when choosing one.
+const PROBED_RUNS: usize = 64;
+
+/// A run to serve and its problem: among the announced runs this worker does not avoid (or just
+/// the one it is pinned to), up to [`PROBED_RUNS`] are asked for their problem at once, and one of
+/// those that answered with a problem it can serve is picked at random (which spreads workers over
+/// concurrent runs). Runs that do not answer, or that it cannot serve, are avoided for a while, so
+/// many silent or bad announcements cost a round each, not a timeout each. `Err` when the worker
+/// is pinned to a run (`--run` or `--once`) it cannot serve.
+async fn find_run(
+    session: &zenoh::Session,
+    options: &WorkerOptions,
+    memory: &mut RunMemory,
+    warnings: &mut Warnings,
+) -> Result<Option<(String, Served)>, Refused> {
+    let Ok(replies) = session.liveliness().get(keys::all_coordinators()).timeout(Duration::from_secs(2)).await else {
+        return Ok(None);
+    };
     let mut runs = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result()
@@ -250,24 +301,44 @@ async fn find_run(session: &zenoh::Session, wanted: Option<&str>, memory: &RunMe
     }
     runs.sort();
     runs.dedup();
-    runs.retain(|r| !memory.excludes(r));
-    match wanted {
-        Some(w) => runs.into_iter().find(|r| r == w),
-        // A random pick spreads workers over concurrent runs.
-        None if !runs.is_empty() => {
-            let pick =
-                std::hash::BuildHasher::hash_one(&std::collections::hash_map::RandomState::new(), Instant::now());
-            Some(runs.swap_remove(pick as usize % runs.len()))
-        }
-        None => None,
+    runs.retain(|r| !memory.excludes(r) && options.run.as_ref().is_none_or(|w| w == r));
+    let random = std::collections::hash_map::RandomState::new();
+    runs.sort_by_key(|r| std::hash::BuildHasher::hash_one(&random, r));
+    runs.truncate(PROBED_RUNS);
+    let mut probes = tokio::task::JoinSet::new();
+    for run in runs {
+        let (session, allow) = (session.clone(), options.allow_aborting_problems);
+        probes.spawn(async move {
+            let outcome = fetch_meta(&session, &run, allow).await;
+            (run, outcome)
+        });
     }
+    let mut servable = Vec::new();
+    while let Some(Ok((run, (outcome, problems)))) = probes.join_next().await {
+        for (reason, text) in problems {
+            warnings.warn(&run, reason, || text);
+        }
+        match outcome {
+            Ok(Some(served)) => servable.push((run, served)),
+            Ok(None) => memory.avoid(&run, Duration::from_secs(10)),
+            Err(RunError::Refused(reason)) => {
+                if options.run.is_some() || options.once {
+                    return Err(Refused { run, reason });
+                }
+                warn!(run = %run, "skipping this run: {reason}");
+                memory.avoid(&run, Duration::from_secs(600));
+            }
+            Err(RunError::Fatal(e)) => warnings.warn(&run, "meta-failed", || format!("meta request failed: {e:#}")),
+        }
+    }
+    Ok(servable.into_iter().next())
 }
 
 enum RunEnd {
     Finished,
     Shutdown,
-    /// Nobody answered for the run's problem.
-    NoMeta,
+    /// No lease for a long while, and other runs are on the bus.
+    NoWork,
     /// The coordinator went away; the results not yet delivered, if any.
     Lost(Option<ResultBatch>),
 }
@@ -279,52 +350,65 @@ struct Served {
     bounds: Vec<(f64, f64)>,
 }
 
-/// Fetches the run's problem and builds it, refusing one it cannot or may not serve.
-async fn fetch_meta(session: &zenoh::Session, run: &str, options: &WorkerOptions) -> Result<Option<Served>, RunError> {
-    let replies = session
-        .get(keys::meta(run))
-        .consolidation(ConsolidationMode::None)
-        .timeout(Duration::from_secs(5))
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+/// Fetches the run's problem and builds it, refusing one it cannot or may not serve; `None` when
+/// nobody answered. Also what went wrong on the way, to be logged (rate-limited) by the caller.
+async fn fetch_meta(
+    session: &zenoh::Session,
+    run: &str,
+    allow_aborting_problems: bool,
+) -> (Result<Option<Served>, RunError>, Vec<(&'static str, String)>) {
+    let mut problems = Vec::new();
+    let replies =
+        match session.get(keys::meta(run)).consolidation(ConsolidationMode::None).timeout(Duration::from_secs(2)).await
+        {
+            Ok(r) => r,
+            Err(e) => return (Err(RunError::Fatal(anyhow::anyhow!("{e}"))), problems),
+        };
     while let Ok(reply) = replies.recv_async().await {
         match reply.result() {
             Ok(sample) => match protocol::decode(&session::payload_bytes(sample.payload())) {
-                Ok(Message::Meta(meta)) => {
-                    if meta.run != run {
-                        return Err(RunError::Refused("its meta names another run".into()));
-                    }
-                    if meta.problem_digest != protocol::problem_digest(&meta.problem) {
-                        return Err(RunError::Refused("the problem's digest does not match its content".into()));
-                    }
-                    if let ProblemSpec::Diagnostic(d) = &meta.problem
-                        && d.abort_below.is_some()
-                        && !options.allow_aborting_problems
-                    {
-                        return Err(RunError::Refused(
-                            "its problem aborts the evaluating process, and this worker was not started with --allow-aborting-problems".into(),
-                        ));
-                    }
-                    let spec = meta.problem.clone();
-                    let problem = tokio::task::spawn_blocking(move || spec.build())
-                        .await
-                        .map_err(|e| RunError::Fatal(e.into()))?
-                        .map_err(|e| RunError::Refused(format!("cannot build its problem: {e}")))?;
-                    let bounds = problem.bounds();
-                    return Ok(Some(Served { problem: Arc::from(problem), digest: meta.problem_digest, bounds }));
+                Ok(Message::Meta(meta)) => return (build_problem(run, meta, allow_aborting_problems).await, problems),
+                Ok(other) => {
+                    problems.push(("meta-unexpected", format!("a {} message answered a meta request", other.kind())))
                 }
-                Ok(other) => warn!(run = %run, kind = other.kind(), "unexpected reply to a meta request"),
-                Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(got)),
-                Err(e) => warn!(run = %run, "bad meta reply: {e}"),
+                Err(protocol::DecodeError::Version { got }) => return (Err(version_refusal(got)), problems),
+                Err(e) => problems.push(("meta-bad", format!("bad meta reply: {e}"))),
             },
-            Err(e) => warn!(
-                run = %run,
-                "meta request failed: {}",
-                protocol::printable(&String::from_utf8_lossy(&session::payload_bytes(e.payload())), 200)
-            ),
+            Err(e) => {
+                let text = protocol::printable(&String::from_utf8_lossy(&session::payload_bytes(e.payload())), 200);
+                if text != "Timeout" {
+                    problems.push(("meta-failed", format!("meta request failed: {text}")));
+                }
+            }
         }
     }
-    Ok(None)
+    (Ok(None), problems)
+}
+
+/// A run's meta made into the problem to serve, refusing one this worker cannot or may not serve.
+async fn build_problem(run: &str, meta: RunMeta, allow_aborting_problems: bool) -> Result<Option<Served>, RunError> {
+    if meta.run != run {
+        return Err(RunError::Refused("its meta names another run".into()));
+    }
+    if meta.problem_digest != protocol::problem_digest(&meta.problem) {
+        return Err(RunError::Refused("the problem's digest does not match its content".into()));
+    }
+    if let ProblemSpec::Diagnostic(d) = &meta.problem
+        && d.abort_below.is_some()
+        && !allow_aborting_problems
+    {
+        return Err(RunError::Refused(
+            "its problem aborts the evaluating process, and this worker was not started with --allow-aborting-problems"
+                .into(),
+        ));
+    }
+    let spec = meta.problem.clone();
+    let problem = tokio::task::spawn_blocking(move || spec.build())
+        .await
+        .map_err(|e| RunError::Fatal(e.into()))?
+        .map_err(|e| RunError::Refused(format!("cannot build its problem: {e}")))?;
+    let bounds = problem.bounds();
+    Ok(Some(Served { problem: Arc::from(problem), digest: meta.problem_digest, bounds }))
 }
 
 /// A lease must fit the problem: 1 to [`limits::MAX_LEASE_ITEMS`] candidates of the right length,
@@ -381,18 +465,46 @@ async fn coordinator_alive(session: &zenoh::Session, run: &str) -> bool {
 }
 
 #[allow(clippy::too_many_arguments)]
+/// Who this worker is on the bus.
+struct Me<'a> {
+    name: &'a str,
+    /// The secret `name` certifies.
+    key: u128,
+    threads: usize,
+}
+
+/// How long a worker waits without a lease before it tries other runs on the bus.
+const IDLE_BEFORE_LOOKING_ELSEWHERE: Duration = Duration::from_secs(30);
+/// A coordinator's `retry_after_ms` is capped at this (a fake one could say 49 days).
+const LONGEST_WAIT: Duration = Duration::from_secs(2);
+
+/// True when a run other than `run` is announced on the bus.
+async fn other_runs(session: &zenoh::Session, run: &str) -> bool {
+    let Ok(replies) = session.liveliness().get(keys::all_coordinators()).timeout(Duration::from_secs(1)).await else {
+        return false;
+    };
+    let mut other = false;
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            other |= keys::run_of_coordinator(sample.key_expr().as_str()).is_some_and(|r| r != run);
+        }
+    }
+    other
+}
+
+#[allow(clippy::too_many_arguments)]
 async fn serve_run(
     session: &zenoh::Session,
     run: &str,
-    wid: &str,
-    threads: usize,
+    served: Served,
+    me: &Me<'_>,
     options: &WorkerOptions,
     mut carry: Option<ResultBatch>,
+    warnings: &mut Warnings,
     mut shutdown: Shutdown<'_>,
 ) -> Result<RunEnd, RunError> {
-    let Some(Served { problem, digest, bounds }) = fetch_meta(session, run, options).await? else {
-        return Ok(RunEnd::NoMeta);
-    };
+    let (wid, threads) = (me.name, me.threads);
+    let Served { problem, digest, bounds } = served;
     let _token = session
         .liveliness()
         .declare_token(keys::worker(run, wid))
@@ -403,11 +515,11 @@ async fn serve_run(
     let (mut n_leases, mut n_evaluated, mut busy_seconds) = (0u64, 0u64, 0.0f64);
     let mut silent_since: Option<Instant> = None;
     let mut backoff = Duration::from_millis(50);
-    // Warnings about what a coordinator answers are written once per kind per 10 s.
-    let (mut log, mut lines, started) = (LogLimiter::new(Duration::from_secs(10)), Vec::new(), Instant::now());
+    let (mut last_lease, mut last_check) = (Instant::now(), Instant::now());
     loop {
         let request = PullRequest {
             worker: wid.to_string(),
+            key: me.key,
             threads: threads as u32,
             problem_digest: digest,
             seconds_per_candidate,
@@ -437,13 +549,7 @@ async fn serve_run(
                 }
                 if text != "Timeout" {
                     let text = protocol::printable(&text, 200);
-                    log.log(
-                        started.elapsed(),
-                        Level::Warn,
-                        "pull-failed",
-                        || format!("pull failed: {text}"),
-                        &mut lines,
-                    );
+                    warnings.warn(run, "pull-failed", || format!("pull failed: {text}"));
                 }
                 Err(protocol::DecodeError::Malformed(text))
             }
@@ -454,19 +560,10 @@ async fn serve_run(
             Message::Lease(_) | Message::Wait(_) | Message::Done(_) => Ok(m),
             other => {
                 let kind = other.kind();
-                log.log(
-                    started.elapsed(),
-                    Level::Warn,
-                    "unexpected",
-                    || format!("a {kind} message answered a pull"),
-                    &mut lines,
-                );
+                warnings.warn(run, "unexpected", || format!("a {kind} message answered a pull"));
                 Err(protocol::DecodeError::Malformed(kind.into()))
             }
         });
-        for line in lines.drain(..) {
-            warn!(run = %run, "{}", line.text);
-        }
         let message = match message {
             Ok(m) => {
                 silent_since = None;
@@ -500,6 +597,7 @@ async fn serve_run(
         }
         match message {
             Message::Lease(lease) => {
+                last_lease = Instant::now();
                 check_lease(&lease.items, &bounds)
                     .map_err(|e| RunError::Refused(format!("the coordinator sent a lease out of bounds: {e}")))?;
                 let n = lease.items.len();
@@ -519,9 +617,25 @@ async fn serve_run(
                 carry = Some(ResultBatch { lease: lease.lease, items });
             }
             Message::Wait(w) => {
+                // Waiting is not serving: now and then, check that the run is still there, and
+                // after long without work, whether another run has some.
+                if last_check.elapsed() > Duration::from_secs(10) {
+                    last_check = Instant::now();
+                    if !coordinator_alive(session, run).await {
+                        return Ok(RunEnd::Lost(carry));
+                    }
+                    if last_lease.elapsed() > IDLE_BEFORE_LOOKING_ELSEWHERE
+                        && carry.is_none()
+                        && options.run.is_none()
+                        && other_runs(session, run).await
+                    {
+                        return Ok(RunEnd::NoWork);
+                    }
+                }
+                let wait = Duration::from_millis(w.retry_after_ms as u64).min(LONGEST_WAIT);
                 tokio::select! {
                     _ = shutdown.as_mut() => return Ok(RunEnd::Shutdown),
-                    _ = tokio::time::sleep(Duration::from_millis(w.retry_after_ms as u64)) => {}
+                    _ = tokio::time::sleep(wait) => {}
                 }
             }
             Message::Done(_) => {

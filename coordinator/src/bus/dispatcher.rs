@@ -238,9 +238,23 @@ pub struct BusStatus {
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Loss {
     Deadline,
-    WorkerLost,
+    /// Its worker vanished: a death of its candidates (`record`: the worker had a track record).
+    WorkerLost {
+        record: bool,
+    },
+    /// Its worker was forgotten (a full table): no death.
+    Forgotten,
     RouterLost,
     Stalled,
+}
+
+/// How a worker leaves the table.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Departure {
+    /// Its liveliness token vanished.
+    Vanished { router_lost: bool },
+    /// The table was full and it had nothing under way worth keeping.
+    Forgotten,
 }
 
 struct Lease {
@@ -251,6 +265,11 @@ struct Lease {
     /// Active: its candidates count as held. Overdue: they were re-queued, but a late result is
     /// still taken (first result wins).
     active: bool,
+    /// Its place in the queue of overdue leases, once overdue.
+    overdue_seq: Option<u64>,
+    /// The lease it copies, or the copies made of it: when one stops being active, the others'
+    /// candidates may be copyable again.
+    related: Vec<LeaseId>,
 }
 
 /// A lease no longer open: only who held it, to acknowledge a resend and classify stray results.
@@ -267,8 +286,13 @@ struct Generation {
     /// Active leases holding each candidate.
     holders: Vec<u16>,
     in_pending: Vec<bool>,
-    /// Leases of each candidate that died with their worker.
+    /// Leases of each candidate that died with their worker, and how many of those workers had a
+    /// track record.
     deaths: Vec<u32>,
+    record_deaths: Vec<u32>,
+    /// When each candidate was last queued: one refused to every worker that pulled (see
+    /// `take_pending`) for `hold` goes to anyone.
+    queued_at: Vec<Now>,
     /// The worker (by a digest of its name) that last lost each candidate: its lease came back
     /// without it, passed its deadline, or was stalled. It is not given that candidate again
     /// while another worker is active, so a worker cannot keep a candidate from the others by
@@ -281,10 +305,11 @@ struct Generation {
 }
 
 impl Generation {
-    fn push_pending(&mut self, i: u32) {
+    fn push_pending(&mut self, i: u32, now: Now) {
         let k = i as usize;
         if !self.recorded[k] && self.holders[k] == 0 && !self.in_pending[k] {
             self.in_pending[k] = true;
+            self.queued_at[k] = now;
             self.pending.push_front(i);
         }
     }
@@ -312,13 +337,19 @@ struct Worker {
     held: Option<(Now, PullId)>,
     /// It pulled during this run and has not been told `Done` yet.
     owed_done: bool,
+    /// It has handed back a whole lease in time: its death counts against a candidate, and it may
+    /// evaluate candidates that killed others.
+    record: bool,
 }
 
 struct HeldPull {
     pull: PullId,
     worker: Box<str>,
     threads: u32,
+    claimed: Option<f64>,
     acked: Option<LeaseId>,
+    /// When it arrived: it is answered `Wait` `hold` after this, however often it was re-held.
+    since: Now,
 }
 
 /// The state machine. See the module's documentation.
@@ -332,12 +363,15 @@ pub struct Dispatcher {
     finished_at: Option<Now>,
     /// Open leases of the current generation (active and overdue).
     leases: HashMap<LeaseId, Lease>,
-    /// Active leases by deadline, and by the time they were issued.
+    /// Active leases by deadline.
     deadlines: BTreeSet<(Now, LeaseId)>,
-    by_issue: BTreeSet<(Now, LeaseId)>,
     /// Overdue leases, oldest first, and the candidates they name (evicted beyond a budget).
-    overdue: VecDeque<LeaseId>,
+    overdue: BTreeMap<u64, LeaseId>,
     overdue_items: usize,
+    next_overdue_seq: u64,
+    /// Active leases that may still have a candidate to copy at a generation's tail, oldest first
+    /// (pruned lazily: one found with nothing to copy leaves until a related lease changes).
+    copyable: BTreeSet<(Now, LeaseId)>,
     closed: HashMap<LeaseId, ClosedLease>,
     closed_order: VecDeque<LeaseId>,
     workers: HashMap<Box<str>, Worker>,
@@ -351,11 +385,20 @@ pub struct Dispatcher {
     tokenless: BTreeMap<(Now, PullId), HeldPull>,
     /// Workers gone while we had lost the router: maybe only the router restarted.
     suspects: HashMap<Box<str>, (Now, Vec<u32>)>,
-    /// Run-wide smoothed wall time per candidate of one worker, s.
-    run_observed: Option<f64>,
+    /// The workers' measured wall times per candidate (as `f64` bits, which order like the
+    /// numbers for these non-negative values), with how many workers have each: the fastest sets
+    /// what a lease is expected to take when its own worker is unmeasured. A slow worker, honest or
+    /// not, cannot raise it.
+    speeds: BTreeMap<u64, usize>,
+    /// Workers present that have handed back a whole lease in time, and when one of them last
+    /// pulled: while one is around, it judges candidates that killed others.
+    record_holders: usize,
+    last_record_pull: Option<Now>,
     /// Keys the digests of worker names in `lost_by`.
     names: std::hash::RandomState,
     last_generation_time: Option<Duration>,
+    /// The previous generation's number and the digests of its results, to compare late ones.
+    past: Option<(u32, Vec<u64>)>,
     stalled: bool,
     counters: BusCounters,
     log: LogLimiter,
@@ -394,9 +437,10 @@ impl Dispatcher {
             finished_at: None,
             leases: HashMap::new(),
             deadlines: BTreeSet::new(),
-            by_issue: BTreeSet::new(),
-            overdue: VecDeque::new(),
+            overdue: BTreeMap::new(),
             overdue_items: 0,
+            next_overdue_seq: 0,
+            copyable: BTreeSet::new(),
             closed: HashMap::new(),
             closed_order: VecDeque::new(),
             workers: HashMap::new(),
@@ -405,9 +449,12 @@ impl Dispatcher {
             held: BTreeMap::new(),
             tokenless: BTreeMap::new(),
             suspects: HashMap::new(),
-            run_observed: None,
+            speeds: BTreeMap::new(),
+            record_holders: 0,
+            last_record_pull: None,
             names: std::hash::RandomState::new(),
             last_generation_time: None,
+            past: None,
             stalled: false,
             counters: BusCounters::default(),
             log,
@@ -489,6 +536,7 @@ impl Dispatcher {
     fn start_generation(&mut self, now: Now, number: u32, items: Vec<WorkItem>, out: &mut Vec<Action>) {
         if let Some(previous) = &self.generation {
             self.last_generation_time = Some(now.saturating_sub(previous.started));
+            self.past = Some((previous.number, previous.digests.clone()));
         }
         // Leases of the previous generation are closed: their results will count as late. A
         // worker still holding one active (its candidates had to be copied to others) is put on
@@ -504,6 +552,7 @@ impl Dispatcher {
         }
         self.overdue.clear();
         self.overdue_items = 0;
+        self.copyable.clear();
         self.suspects.clear();
         self.stalled = false;
         let n = items.len();
@@ -514,7 +563,9 @@ impl Dispatcher {
             digests: vec![0; n],
             holders: vec![0; n],
             in_pending: vec![true; n],
+            queued_at: vec![now; n],
             deaths: vec![0; n],
+            record_deaths: vec![0; n],
             lost_by: vec![None; n],
             pending: (0..n as u32).collect(),
             n_recorded: 0,
@@ -550,6 +601,9 @@ impl Dispatcher {
         } else {
             self.overdue_items -= lease.items.len();
         }
+        if let Some(seq) = lease.overdue_seq {
+            self.overdue.remove(&seq);
+        }
         self.closed.insert(id, ClosedLease { worker: lease.worker.clone() });
         self.closed_order.push_back(id);
         // Closed leases only serve acknowledgements: keep the most recent few.
@@ -566,7 +620,15 @@ impl Dispatcher {
     /// its candidates' holder counts.
     fn deactivate(&mut self, id: LeaseId, lease: &Lease) {
         self.deadlines.remove(&(lease.deadline, id));
-        self.by_issue.remove(&(lease.issued, id));
+        self.copyable.remove(&(lease.issued, id));
+        // What this lease held may now be held once only, by a related lease: copyable again.
+        for other in &lease.related {
+            if let Some(l) = self.leases.get(other)
+                && l.active
+            {
+                self.copyable.insert((l.issued, *other));
+            }
+        }
         if let Some(w) = self.workers.get_mut(&lease.worker) {
             w.leases.retain(|l| *l != id);
             w.outstanding = w.outstanding.saturating_sub(lease.items.len());
@@ -588,6 +650,9 @@ impl Dispatcher {
         }
         self.deactivate(id, &lease);
         lease.active = false;
+        lease.overdue_seq = Some(self.next_overdue_seq);
+        self.overdue.insert(self.next_overdue_seq, id);
+        self.next_overdue_seq += 1;
         let items = lease.items.clone();
         let loser = self.name_digest(&lease.worker);
         if let Some(g) = self.generation.as_mut() {
@@ -596,15 +661,15 @@ impl Dispatcher {
             }
         }
         self.overdue_items += items.len();
-        self.overdue.push_back(id);
         self.leases.insert(id, lease);
         // Overdue leases are kept within a budget of twice the generation's candidates.
         let budget = 2 * self.generation.as_ref().map_or(0, |g| g.items.len());
         while self.overdue_items > budget {
-            let Some(old) = self.overdue.pop_front() else { break };
-            if self.leases.get(&old).is_some_and(|l| !l.active) {
-                self.close_lease(old);
+            let Some((_, old)) = self.overdue.pop_first() else { break };
+            if let Some(l) = self.leases.get_mut(&old) {
+                l.overdue_seq = None;
             }
+            self.close_lease(old);
         }
         self.requeue(now, &items, why);
         items
@@ -622,9 +687,12 @@ impl Dispatcher {
             if g.recorded[k] || g.holders[k] > 0 {
                 continue;
             }
-            if why == Loss::WorkerLost {
+            if let Loss::WorkerLost { record } = why {
                 g.deaths[k] += 1;
-                if g.deaths[k] >= max_attempts {
+                g.record_deaths[k] += u32::from(record);
+                // Fresh names that vanish on purpose cannot get a candidate marked failed: one of
+                // its deaths at least must be of a worker with a track record.
+                if g.deaths[k] >= max_attempts && g.record_deaths[k] > 0 {
                     poisoned.push(i);
                     continue;
                 }
@@ -632,11 +700,11 @@ impl Dispatcher {
             if !g.in_pending[k] {
                 requeued += 1;
             }
-            g.push_pending(i);
+            g.push_pending(i, now);
         }
         let generation = g.number;
         match why {
-            Loss::WorkerLost => self.counters.requeued_lost_worker += requeued,
+            Loss::WorkerLost { .. } | Loss::Forgotten => self.counters.requeued_lost_worker += requeued,
             Loss::Deadline => self.counters.requeued_deadline += requeued,
             Loss::RouterLost => self.counters.requeued_router_lost += requeued,
             Loss::Stalled => self.counters.requeued_stalled += requeued,
@@ -716,6 +784,15 @@ impl Dispatcher {
             });
             return;
         }
+        if !protocol::name_certifies(&request.worker, request.key) {
+            let name = request.worker.clone();
+            self.refused(now, "not-name-holder", 1, || format!("a pull under the name {name} without its key"));
+            out.push(Action::Refuse {
+                pull,
+                reason: "bad request: the pull's key is not the one its name certifies".into(),
+            });
+            return;
+        }
         let claimed = request.seconds_per_candidate;
         if claimed.is_nan() || claimed < 0.0 {
             let name = request.worker.clone();
@@ -734,7 +811,7 @@ impl Dispatcher {
         if self.counters.requeued_returned_without > requeued_before {
             self.serve_held(now, out);
         }
-        let held = HeldPull { pull, worker: worker.clone(), threads, acked };
+        let held = HeldPull { pull, worker: worker.clone(), threads, claimed, acked, since: now };
         if self.finished_at.is_some() {
             if let Some(w) = self.workers.get_mut(&worker) {
                 w.owed_done = false;
@@ -758,6 +835,9 @@ impl Dispatcher {
         };
         w.threads = threads;
         w.owed_done = true;
+        if w.record {
+            self.last_record_pull = Some(now);
+        }
         if claimed.is_some() {
             w.claimed = claimed;
         }
@@ -787,7 +867,10 @@ impl Dispatcher {
         let n_items = batch.items.len() as u64;
         let Some(lease) = self.leases.get(&id) else {
             match self.closed.get(&id) {
-                Some(c) if *c.worker == *sender => self.counters.late += n_items,
+                Some(c) if *c.worker == *sender => {
+                    self.counters.late += n_items;
+                    self.compare_with_past(now, sender, &batch);
+                }
                 Some(_) => self.refused(now, "not-lease-holder", n_items.max(1), || {
                     format!("worker {sender} handed in results of a lease issued to another worker")
                 }),
@@ -882,9 +965,12 @@ impl Dispatcher {
                 if complete && on_time {
                     w.probation = false;
                     let per_candidate = now.saturating_sub(issued).as_secs_f64() / items.len().max(1) as f64;
-                    w.observed = Some(w.observed.map_or(per_candidate, |o| 0.5 * o + 0.5 * per_candidate));
-                    self.run_observed =
-                        Some(self.run_observed.map_or(per_candidate, |o| 0.8 * o + 0.2 * per_candidate));
+                    let previous =
+                        w.observed.replace(w.observed.map_or(per_candidate, |o| 0.5 * o + 0.5 * per_candidate));
+                    let first_record = !std::mem::replace(&mut w.record, true);
+                    let observed = w.observed;
+                    self.record_holders += usize::from(first_record);
+                    self.change_speed(previous, observed);
                 } else if !complete {
                     w.probation = true;
                 }
@@ -902,7 +988,7 @@ impl Dispatcher {
                     if !g.recorded[i as usize] && g.holders[i as usize] == 0 && !g.in_pending[i as usize] {
                         requeued += 1;
                     }
-                    g.push_pending(i);
+                    g.push_pending(i, now);
                 }
                 self.counters.requeued_returned_without += requeued;
             }
@@ -910,8 +996,58 @@ impl Dispatcher {
         id
     }
 
+    /// A worker with a track record is present and pulled within the activity window.
+    fn record_holder_around(&self, now: Now) -> bool {
+        self.record_holders > 0
+            && self.last_record_pull.is_some_and(|t| now.saturating_sub(t) <= self.settings.activity_window)
+    }
+
+    /// The fastest worker's measured wall time per candidate, s.
+    fn run_speed(&self) -> Option<f64> {
+        self.speeds.first_key_value().map(|(bits, _)| f64::from_bits(*bits))
+    }
+
+    /// A worker's measured speed changed (or it left: `new` is None).
+    fn change_speed(&mut self, old: Option<f64>, new: Option<f64>) {
+        if let Some(old) = old
+            && let Some(n) = self.speeds.get_mut(&old.to_bits())
+        {
+            *n -= 1;
+            if *n == 0 {
+                self.speeds.remove(&old.to_bits());
+            }
+        }
+        if let Some(new) = new {
+            *self.speeds.entry(new.max(0.0).to_bits()).or_default() += 1;
+        }
+    }
+
+    /// Takes what a worker that leaves the table counted for out of the run's figures.
+    fn forget_stats(&mut self, worker: &Worker) {
+        self.change_speed(worker.observed, None);
+        self.record_holders -= usize::from(worker.record);
+    }
+
     fn name_digest(&self, name: &str) -> u64 {
         std::hash::BuildHasher::hash_one(&self.names, name)
+    }
+
+    /// Late results of the previous generation, compared with what was recorded: a difference is
+    /// a mismatch (a worker that lies, or evaluates another way).
+    fn compare_with_past(&mut self, now: Now, sender: &str, batch: &ResultBatch) {
+        let Some((number, digests)) = &self.past else { return };
+        let differing = batch
+            .items
+            .iter()
+            .filter(|item| item.generation == *number)
+            .filter(|item| digests.get(item.index as usize).is_some_and(|d| *d != digest(&item.evaluation)))
+            .count() as u64;
+        if differing > 0 {
+            self.counters.mismatches += differing;
+            self.warn(now, "mismatch", || {
+                format!("worker {sender} sent {differing} late results that differ from the ones recorded")
+            });
+        }
     }
 
     fn on_appeared(&mut self, now: Now, name: String, out: &mut Vec<Action>) {
@@ -923,7 +1059,7 @@ impl Dispatcher {
         let name: Box<str> = name.into();
         // Back within the grace: it was the router, not the worker. No death is counted.
         self.suspects.remove(&name);
-        if self.workers.contains_key(&name) || !self.admit(now, name.clone()) {
+        if self.workers.contains_key(&name) || !self.admit(now, name.clone(), out) {
             return;
         }
         // Pulls that arrived before the token are now served like any other.
@@ -933,6 +1069,10 @@ impl Dispatcher {
             let held = self.tokenless.remove(&key).expect("listed above");
             let w = self.workers.get_mut(&name).expect("inserted above");
             w.threads = held.threads;
+            w.owed_done = true;
+            if held.claimed.is_some() {
+                w.claimed = held.claimed;
+            }
             if let Some(t) = w.last_pull.replace(key.0) {
                 self.activity.remove(&(t, name.clone()));
             }
@@ -952,8 +1092,8 @@ impl Dispatcher {
     /// Enters a worker with a token into the table. At the cap, the longest-known idle worker
     /// (no lease, no held pull, no pull within the activity window) is forgotten to make room; with
     /// none idle, this one is not entered (it is looked up again when it pulls).
-    fn admit(&mut self, now: Now, name: Box<str>) -> bool {
-        if self.workers.len() >= self.settings.max_workers && !self.forget_an_idle_worker(now) {
+    fn admit(&mut self, now: Now, name: Box<str>, out: &mut Vec<Action>) -> bool {
+        if self.workers.len() >= self.settings.max_workers && !self.make_room(now, out) {
             let cap = self.settings.max_workers;
             self.refused(now, "worker-cap", 1, || format!("{cap} active workers: {name} waits for room"));
             return false;
@@ -970,6 +1110,7 @@ impl Dispatcher {
                 probation: false,
                 held: None,
                 owed_done: false,
+                record: false,
             },
         );
         self.join_order.push_back(name);
@@ -978,26 +1119,48 @@ impl Dispatcher {
         true
     }
 
-    fn forget_an_idle_worker(&mut self, now: Now) -> bool {
+    /// Makes room in a full worker table: forgets idle workers (no lease, no held pull, no pull
+    /// within the activity window), else workers that never handed back a whole lease, oldest
+    /// first, a batch at a time so that a flood of tokens costs O(1) each on average. A forgotten
+    /// worker that pulls again is looked up on the bus and comes back.
+    fn make_room(&mut self, now: Now, out: &mut Vec<Action>) -> bool {
         let window = self.settings.activity_window;
-        for _ in 0..self.join_order.len() {
-            let Some(name) = self.join_order.pop_front() else { break };
-            let Some(w) = self.workers.get(&name) else { continue };
-            let idle =
-                w.leases.is_empty() && w.held.is_none() && w.last_pull.is_none_or(|t| now.saturating_sub(t) > window);
-            if idle {
-                let w = self.workers.remove(&name).expect("looked up");
-                if let Some(t) = w.last_pull {
-                    self.activity.remove(&(t, name));
+        let batch = (self.settings.max_workers / 16).max(1);
+        let is_idle = |w: &Worker| {
+            w.leases.is_empty() && w.held.is_none() && w.last_pull.is_none_or(|t| now.saturating_sub(t) > window)
+        };
+        let mut chosen: Vec<Box<str>> = Vec::new();
+        for pass in 0..2 {
+            for name in &self.join_order {
+                if chosen.len() == batch {
+                    break;
                 }
-                return true;
+                let Some(w) = self.workers.get(name) else { continue };
+                let pick = if pass == 0 { is_idle(w) } else { !w.record && !chosen.contains(name) };
+                if pick {
+                    chosen.push(name.clone());
+                }
             }
-            self.join_order.push_back(name);
+            if !chosen.is_empty() {
+                break;
+            }
         }
-        false
+        for name in &chosen {
+            self.remove_worker(now, name, Departure::Forgotten, out);
+        }
+        !chosen.is_empty()
     }
 
     fn on_vanished(&mut self, now: Now, name: &str, router_lost: bool, out: &mut Vec<Action>) {
+        if self.workers.contains_key(name) {
+            self.remove_worker(now, name, Departure::Vanished { router_lost }, out);
+            self.serve_held(now, out);
+        }
+    }
+
+    /// Takes a worker out of the table: its held pull is answered, its leases' candidates
+    /// re-queued (a vanishing counts as a death of each).
+    fn remove_worker(&mut self, now: Now, name: &str, how: Departure, out: &mut Vec<Action>) {
         let Some(worker) = self.workers.remove(name) else { return };
         // `join_order` forgets departed names lazily; compact it when it has grown stale.
         if self.join_order.len() > 2 * self.workers.len() + 64 {
@@ -1005,7 +1168,6 @@ impl Dispatcher {
             let mut seen = HashSet::new();
             self.join_order.retain(|n| workers.contains_key(n) && seen.insert(n.clone()));
         }
-        self.left_since_summary += 1;
         if let Some(t) = worker.last_pull {
             self.activity.remove(&(t, name.into()));
         }
@@ -1017,7 +1179,15 @@ impl Dispatcher {
                 message: Message::Wait(WaitReply { acked: held.acked, retry_after_ms: 0 }),
             });
         }
-        let why = if router_lost { Loss::RouterLost } else { Loss::WorkerLost };
+        self.forget_stats(&worker);
+        let why = match how {
+            Departure::Vanished { router_lost: true } => Loss::RouterLost,
+            Departure::Vanished { router_lost: false } => Loss::WorkerLost { record: worker.record },
+            Departure::Forgotten => Loss::Forgotten,
+        };
+        if let Departure::Vanished { .. } = how {
+            self.left_since_summary += 1;
+        }
         let mut lost = Vec::new();
         for id in worker.leases {
             // The worker entry is gone, so `deactivate` only has the candidates' counts to fix.
@@ -1026,12 +1196,11 @@ impl Dispatcher {
         if !lost.is_empty() {
             let n = lost.len();
             self.warn(now, "worker-lost", || format!("worker {name} left holding {n} candidates: re-queued"));
-            if router_lost {
+            if why == Loss::RouterLost {
                 // We lost the router, not necessarily the worker: judge after the grace.
                 self.suspects.insert(name.into(), (now, lost));
             }
         }
-        self.serve_held(now, out);
     }
 
     fn on_tick(&mut self, now: Now, out: &mut Vec<Action>) {
@@ -1182,9 +1351,13 @@ impl Dispatcher {
         // Work is queued, or a late lease could be copied.
         let has_work = |d: &Self| {
             d.finished_at.is_none()
-                && d.generation
-                    .as_ref()
-                    .is_some_and(|g| !g.is_complete() && (!g.pending.is_empty() || !d.by_issue.is_empty()))
+                && d.generation.as_ref().is_some_and(|g| {
+                    !g.is_complete()
+                        && (!g.pending.is_empty()
+                            || d.copyable
+                                .first()
+                                .is_some_and(|(t, _)| now.saturating_sub(*t) >= d.settings.speculate_after))
+                })
         };
         if !has_work(self) {
             return;
@@ -1208,7 +1381,7 @@ impl Dispatcher {
             out.push(Action::Reply { pull: pull.pull, message: Message::Lease(lease) });
             return;
         }
-        let key = (now, pull.pull);
+        let key = (pull.since, pull.pull);
         if let Some(w) = self.workers.get_mut(&pull.worker) {
             w.held = Some(key);
             self.held.insert(key, pull);
@@ -1255,13 +1428,19 @@ impl Dispatcher {
         if w.leases.len() >= self.settings.max_leases_per_worker {
             return None;
         }
-        let per_candidate = w.observed.or(self.run_observed);
+        let per_candidate = w.observed.or(self.run_speed());
         let size = self.lease_size(w, g.pending.len(), g.items.len());
         let excluded = (self.activity.len() > 1).then(|| self.name_digest(worker));
-        let mut picked = self.take_pending(size, excluded);
-        if picked.is_empty() {
-            picked = self.late_copies(now, worker);
-            self.counters.speculated += picked.len() as u64;
+        // Candidates that lost a worker go to workers with a track record while one is around.
+        let deaths_allowed = w.record || !self.record_holder_around(now);
+        let mut picked = self.take_pending(now, size, excluded, deaths_allowed);
+        let mut copy_of = None;
+        if picked.is_empty()
+            && let Some((original, items)) = self.late_copies(now, worker)
+        {
+            self.counters.speculated += items.len() as u64;
+            copy_of = Some(original);
+            picked = items;
         }
         if picked.is_empty() {
             return None;
@@ -1281,16 +1460,33 @@ impl Dispatcher {
         let w = self.workers.get_mut(worker)?;
         w.leases.push(id);
         w.outstanding += picked.len();
-        self.leases.insert(id, Lease { worker: worker.into(), items: picked, issued: now, deadline, active: true });
+        if let Some(original) = copy_of
+            && let Some(o) = self.leases.get_mut(&original)
+        {
+            o.related.push(id);
+        }
+        let lease = Lease {
+            worker: worker.into(),
+            items: picked,
+            issued: now,
+            deadline,
+            active: true,
+            overdue_seq: None,
+            related: copy_of.into_iter().collect(),
+        };
+        self.leases.insert(id, lease);
         self.deadlines.insert((deadline, id));
-        self.by_issue.insert((now, id));
+        self.copyable.insert((now, id));
         self.counters.leases += 1;
         Some(LeaseReply { acked, lease: id, items })
     }
 
-    /// Up to `size` candidates from the front of the queue (skipping what was recorded or leased
-    /// since it was queued, and, within a few, what the `excluded` worker lost last).
-    fn take_pending(&mut self, size: usize, excluded: Option<u64>) -> Vec<u32> {
+    /// Up to `size` candidates from the front of the queue, skipping what was recorded or leased
+    /// since it was queued, and, within a few: what the `excluded` worker lost last; unless
+    /// `deaths_allowed`, candidates whose lease died with a worker, for the first `hold` after they
+    /// were queued (so that the two rules together cannot keep a candidate from everyone).
+    fn take_pending(&mut self, now: Now, size: usize, excluded: Option<u64>, deaths_allowed: bool) -> Vec<u32> {
+        let hold = self.settings.hold;
         let Some(g) = self.generation.as_mut() else { return vec![] };
         let mut picked = Vec::with_capacity(size.min(g.pending.len()));
         let mut skipped = Vec::new();
@@ -1304,7 +1500,12 @@ impl Dispatcher {
             if picked.len() == size {
                 break;
             }
-            if excluded.is_some() && g.lost_by[k] == excluded && skipped.len() < 64 {
+            let refused = (excluded.is_some() && g.lost_by[k] == excluded)
+                || (g.deaths[k] > 0 && !deaths_allowed && now.saturating_sub(g.queued_at[k]) < hold);
+            if refused {
+                if skipped.len() >= 64 {
+                    break;
+                }
                 skipped.push(g.pending.pop_front().expect("front"));
                 continue;
             }
@@ -1329,39 +1530,50 @@ impl Dispatcher {
     }
 
     /// At the tail of a generation (nothing queued), candidates of another worker's late lease
-    /// (a straggler, a hung worker, a hoarder) for this idle one: the first result wins, so a
-    /// generation never waits for a deadline while a worker is free. Only the oldest few leases
-    /// are looked at, each candidate is copied once, and never to a worker on probation.
-    fn late_copies(&self, now: Now, worker: &str) -> Vec<u32> {
-        let (Some(g), Some(w)) = (self.generation.as_ref(), self.workers.get(worker)) else {
-            return vec![];
-        };
+    /// (a straggler, a hung worker, a hoarder) for this idle one, and the lease they copy: the
+    /// first result wins, so a generation never waits for a deadline while a worker is free. A
+    /// lease is late once `speculate_after` and three times its expected time (at the fastest
+    /// worker's speed) have passed; each candidate is copied once, never to a worker on probation.
+    /// Leases with nothing left to copy are dropped from the scan as they are met.
+    fn late_copies(&mut self, now: Now, worker: &str) -> Option<(LeaseId, Vec<u32>)> {
+        let w = self.workers.get(worker)?;
         if w.probation || w.leases.len() >= self.settings.max_leases_per_worker {
-            return vec![];
+            return None;
         }
-        // Before anything was measured, a lease is late after `speculate_after`.
-        let per = self.run_observed.unwrap_or(0.0);
-        for &(issued, id) in self.by_issue.iter().take(8) {
-            let Some(lease) = self.leases.get(&id) else { continue };
-            if &*lease.worker == worker || lease.items.iter().any(|&i| g.deaths[i as usize] > 0) {
-                continue;
+        let per = self.run_speed().unwrap_or(0.0);
+        let g = self.generation.as_ref()?;
+        let (mut exhausted, mut found, mut looked_at) = (Vec::new(), None, 0);
+        for &(issued, id) in &self.copyable {
+            if now.saturating_sub(issued) < self.settings.speculate_after || looked_at == 64 {
+                break;
             }
-            let expected = saturating_duration(3.0 * per * lease.items.len() as f64, self.settings.max_deadline);
-            if now.saturating_sub(issued) < expected.max(self.settings.speculate_after) {
+            let Some(lease) = self.leases.get(&id) else {
+                exhausted.push((issued, id));
                 continue;
-            }
+            };
             let late: Vec<u32> = lease
                 .items
                 .iter()
                 .copied()
-                .filter(|&i| !g.recorded[i as usize] && g.holders[i as usize] == 1)
+                .filter(|&i| !g.recorded[i as usize] && g.holders[i as usize] == 1 && g.deaths[i as usize] == 0)
                 .collect();
-            if !late.is_empty() {
-                let size = self.lease_size(w, late.len(), g.items.len());
-                return late.into_iter().take(size).collect();
+            if late.is_empty() {
+                exhausted.push((issued, id));
+                continue;
             }
+            looked_at += 1;
+            let expected = saturating_duration(3.0 * per * lease.items.len() as f64, self.settings.max_deadline);
+            if &*lease.worker == worker || now.saturating_sub(issued) < expected {
+                continue;
+            }
+            let size = self.lease_size(w, late.len(), g.items.len());
+            found = Some((id, late.into_iter().take(size).collect()));
+            break;
         }
-        vec![]
+        for key in exhausted {
+            self.copyable.remove(&key);
+        }
+        found
     }
 }
 

@@ -162,7 +162,8 @@ fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f
             Dispatcher::new("bench".into(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
-        let names: Vec<String> = (0..workers).map(|i| format!("worker-{i}")).collect();
+        let names: Vec<String> =
+            (0..workers).map(|i| common::protocol::certified_name(&format!("worker-{i}"), i as u128)).collect();
         for name in &names {
             d.handle(now, Event::WorkerAppeared { name: name.clone() }, &mut out);
         }
@@ -176,6 +177,7 @@ fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f
             let w = k % workers;
             let request = PullRequest {
                 worker: names[w].clone(),
+                key: w as u128,
                 threads: 1,
                 problem_digest: 1,
                 seconds_per_candidate: 1e-4,
@@ -220,6 +222,66 @@ fn bench_dispatcher(args: &BenchArgs) {
         let bound = (workers as f64).ln() / 10f64.ln();
         println!("| {workers} | {:.2} | {ratio:.2}x | {bound:.0}x |", 1e6 * seconds);
     }
+    println!();
+    println!(
+        "dispatcher at its worker cap, every worker holding a pull and 100 of them a lease (the flood a hostile bus can make), median of {}",
+        args.repeat
+    );
+    println!("| workers (cap) | us per new token | us per tick |");
+    println!("|---|---|---|");
+    for cap in [1_024, 16_384] {
+        let (token, tick) = dispatcher_costs_at_the_cap(cap, args.repeat);
+        println!("| {cap} | {:.2} | {:.1} |", 1e6 * token, 1e6 * tick);
+    }
+}
+
+/// At `cap` workers, each holding a pull (the first 100 with a lease): the median time for one more
+/// token to appear (someone must be evicted) and for one tick of the clock, s.
+fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
+    use crate::bus::dispatcher::{DispatchSettings, Dispatcher, Event, ProblemShape, PullId};
+    use common::protocol::{Message, PullRequest, WorkItem};
+    use rand::SeedableRng;
+    let shape = ProblemShape { n_vars: 2, n_objectives: 2, n_constraints: 0 };
+    let settings = DispatchSettings { max_workers: cap, ..DispatchSettings::default() };
+    let (mut tokens, mut ticks) = (Vec::new(), Vec::new());
+    for _ in 0..repeat.max(1) {
+        let mut d =
+            Dispatcher::new("bench".into(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
+        let mut out = Vec::new();
+        let mut now = Duration::ZERO;
+        let items = (0..100).map(|i| WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
+        d.handle(now, Event::Generation { generation: 1, items: items.collect() }, &mut out);
+        for i in 0..cap {
+            let name = common::protocol::certified_name(&format!("s-{i}"), i as u128);
+            d.handle(now, Event::WorkerAppeared { name: name.clone() }, &mut out);
+            let request = PullRequest {
+                worker: name,
+                key: i as u128,
+                threads: 1,
+                problem_digest: 1,
+                seconds_per_candidate: 1e-3,
+                results: None,
+            };
+            d.handle(now, Event::Pull { pull: PullId(i as u64), message: Ok(Message::Pull(request)) }, &mut out);
+        }
+        let newcomers = 1_000;
+        let start = Instant::now();
+        for i in 0..newcomers {
+            let name = common::protocol::certified_name(&format!("newcomer-{i}"), i as u128);
+            d.handle(now, Event::WorkerAppeared { name }, &mut out);
+            out.clear();
+        }
+        tokens.push(start.elapsed().as_secs_f64() / newcomers as f64);
+        let n_ticks = 20;
+        let start = Instant::now();
+        for _ in 0..n_ticks {
+            now += Duration::from_millis(100);
+            d.handle(now, Event::Tick, &mut out);
+            out.clear();
+        }
+        ticks.push(start.elapsed().as_secs_f64() / n_ticks as f64);
+    }
+    (median(tokens), median(ticks))
 }
 
 /// Candidates of one generation for a problem, with deterministic positions.

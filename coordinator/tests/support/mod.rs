@@ -33,8 +33,28 @@ pub fn results(lease: LeaseId, items: &[WorkItem]) -> ResultBatch {
     }
 }
 
-pub fn request(worker: &str, results: Option<ResultBatch>) -> PullRequest {
-    PullRequest { worker: worker.into(), threads: 1, problem_digest: DIGEST, seconds_per_candidate: 0.0, results }
+/// The secret a test worker's name certifies: any fixed function of the name will do.
+pub fn key_of(base: &str) -> u128 {
+    base.bytes().fold(0x6c62_272e_07bb_0142_62b8_2175_6295_c58d_u128, |h, b| {
+        (h ^ b as u128).wrapping_mul(0x0000_0000_0100_0000_0000_0000_0000_013b)
+    })
+}
+
+/// The name a test worker called `base` goes by: `base-` and the digest of its key.
+pub fn name(base: &str) -> String {
+    common::protocol::certified_name(base, key_of(base))
+}
+
+/// A pull by the test worker `base` (its certified name and key).
+pub fn request(base: &str, results: Option<ResultBatch>) -> PullRequest {
+    PullRequest {
+        worker: name(base),
+        key: key_of(base),
+        threads: 1,
+        problem_digest: DIGEST,
+        seconds_per_candidate: 0.0,
+        results,
+    }
 }
 
 /// A record as the harness saw it.
@@ -102,12 +122,13 @@ impl Harness {
         self.handle(Event::Tick);
     }
 
-    pub fn appear(&mut self, name: &str) {
-        self.handle(Event::WorkerAppeared { name: name.into() });
+    /// The token of test worker `base` appears.
+    pub fn appear(&mut self, base: &str) {
+        self.handle(Event::WorkerAppeared { name: name(base) });
     }
 
-    pub fn vanish(&mut self, name: &str) {
-        self.handle(Event::WorkerVanished { name: name.into(), router_lost: false });
+    pub fn vanish(&mut self, base: &str) {
+        self.handle(Event::WorkerVanished { name: name(base), router_lost: false });
     }
 
     pub fn generation(&mut self, generation: u32, n: u32) {
