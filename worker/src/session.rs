@@ -97,8 +97,29 @@ impl BusOptions {
         self.open_with(self.zenoh_config(Role::ClientOrPeer)?).await
     }
 
+    /// The endpoints beyond this host that would be used without any authentication (no
+    /// `--zenoh-config`): there anyone who reaches the bus can pose as a run or read its traffic.
+    pub fn open_endpoints_beyond_loopback(&self) -> Vec<String> {
+        if self.zenoh_config.is_some() {
+            return Vec::new();
+        }
+        self.connect.iter().chain(&self.listen).filter(|e| !is_loopback_endpoint(e)).cloned().collect()
+    }
+
+    /// Warns once when [`Self::open_endpoints_beyond_loopback`] names any.
+    pub fn warn_if_unauthenticated(&self) {
+        let open = self.open_endpoints_beyond_loopback();
+        if !open.is_empty() {
+            tracing::warn!(
+                "{} without --zenoh-config: the bus is unauthenticated, so anyone who reaches it can pose as a run or a worker and read or alter results; use a secured router (README, Security)",
+                open.join(", ")
+            );
+        }
+    }
+
     /// Opens a session with a configuration made by [`Self::zenoh_config`].
     pub async fn open_with(&self, config: zenoh::Config) -> Result<zenoh::Session> {
+        self.warn_if_unauthenticated();
         zenoh::open(config).await.map_err(|e| anyhow::anyhow!("{e}")).with_context(|| {
             if self.connect.is_empty() {
                 "cannot open a Zenoh session".to_string()
@@ -112,7 +133,44 @@ impl BusOptions {
     }
 }
 
+/// True for a Zenoh endpoint on this host only: `PROTO/127.x.y.z:PORT`, `PROTO/localhost:PORT`,
+/// `PROTO/[::1]:PORT`, or a unix socket.
+pub fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let Some((protocol, address)) = endpoint.split_once('/') else { return false };
+    if protocol.starts_with("unixsock") {
+        return true;
+    }
+    let address = address.split(['?', '#']).next().unwrap_or_default();
+    let host = match address.rsplit_once(':') {
+        Some((host, _port)) => host,
+        None => address,
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
 /// Bytes of a Zenoh payload.
 pub fn payload_bytes(bytes: &zenoh::bytes::ZBytes) -> std::borrow::Cow<'_, [u8]> {
     bytes.to_bytes()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loopback_endpoints_are_told_from_others() {
+        for local in
+            ["tcp/127.0.0.1:7447", "tcp/127.3.2.1:1", "tcp/localhost:7447", "tcp/[::1]:7447", "unixsock-stream//tmp/z"]
+        {
+            assert!(is_loopback_endpoint(local), "{local}");
+        }
+        for open in ["tcp/0.0.0.0:7447", "tcp/10.0.0.5:7447", "tls/router.example:7447", "tcp/[::]:7447", "garbage"] {
+            assert!(!is_loopback_endpoint(open), "{open}");
+        }
+        let options = BusOptions { connect: vec!["tcp/10.0.0.5:7447".into()], ..BusOptions::default() };
+        assert_eq!(options.open_endpoints_beyond_loopback(), vec!["tcp/10.0.0.5:7447".to_string()]);
+        let secured = BusOptions { zenoh_config: Some("router.json5".into()), ..options };
+        assert!(secured.open_endpoints_beyond_loopback().is_empty());
+    }
 }

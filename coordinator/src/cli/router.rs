@@ -17,6 +17,7 @@ pub struct RouterArgs {
 /// Opens a router session listening on `listen` (what zenohd is, without plugins).
 pub async fn open_router(listen: &[String], zenoh_config: Option<std::path::PathBuf>) -> Result<zenoh::Session> {
     let options = BusOptions { listen: listen.to_vec(), zenoh_config, ..BusOptions::default() };
+    options.warn_if_unauthenticated();
     let config = options.zenoh_config(Role::Router)?;
     zenoh::open(config).await.map_err(|e| anyhow::anyhow!("cannot start the router: {e}"))
 }
