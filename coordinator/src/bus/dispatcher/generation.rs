@@ -1,0 +1,183 @@
+//! A generation's queue: starting and finishing it, re-queueing items, recording results exactly
+//! once, and the watchdog that re-queues everything when no progress is made.
+
+use super::*;
+
+impl Dispatcher {
+    pub(super) fn start_generation(&mut self, now: Now, number: u32, items: Vec<WorkItem>, out: &mut Vec<Action>) {
+        if let Some(previous) = &self.generation {
+            self.last_generation_time = Some(now.saturating_sub(previous.started));
+            self.past = Some((previous.number, previous.digests.clone()));
+        }
+        // Leases of the previous generation are closed: their results will count as late. A
+        // worker still holding one active (its candidates had to be copied to others) is put on
+        // probation: one candidate per lease until one comes back whole and in time.
+        let open: Vec<LeaseId> = self.leases.keys().copied().collect();
+        for id in open {
+            if let Some(lease) = self.close_lease(id)
+                && lease.active
+                && let Some(w) = self.workers.get_mut(&lease.worker)
+            {
+                w.probation = true;
+            }
+        }
+        self.overdue.clear();
+        self.overdue_items = 0;
+        self.copyable.clear();
+        self.suspects.clear();
+        self.stalled = false;
+        let n = items.len();
+        self.generation = Some(Generation {
+            number,
+            items,
+            recorded: vec![false; n],
+            digests: vec![0; n],
+            holders: vec![0; n],
+            in_pending: vec![true; n],
+            queued_at: vec![now; n],
+            deaths: vec![0; n],
+            record_deaths: vec![0; n],
+            lost_by: vec![None; n],
+            pending: (0..n as u32).collect(),
+            n_recorded: 0,
+            started: now,
+            last_progress: now,
+        });
+        self.serve_held(now, out);
+    }
+
+    pub(super) fn finish(&mut self, now: Now, out: &mut Vec<Action>) {
+        self.finished_at = Some(now);
+        let open: Vec<LeaseId> = self.leases.keys().copied().collect();
+        for id in open {
+            self.close_lease(id);
+        }
+        self.generation = None;
+        for (_, held) in std::mem::take(&mut self.held).into_iter().chain(std::mem::take(&mut self.tokenless)) {
+            if let Some(w) = self.workers.get_mut(&held.worker) {
+                w.owed_done = false;
+            }
+            out.push(Action::Reply { pull: held.pull, message: Message::Done(DoneReply { acked: held.acked }) });
+        }
+        for w in self.workers.values_mut() {
+            w.held = None;
+        }
+    }
+
+    /// Puts candidates that nobody holds any more back at the front of the queue; with a worker
+    /// death, counts it against each, and marks failed those that reached `max_attempts`.
+    pub(super) fn requeue(&mut self, now: Now, items: &[u32], why: Loss) {
+        let max_attempts = self.settings.max_attempts;
+        let Some(g) = self.generation.as_mut() else { return };
+        let mut requeued = 0;
+        let mut poisoned = Vec::new();
+        for &i in items.iter().rev() {
+            let k = i as usize;
+            if g.recorded[k] || g.holders[k] > 0 {
+                continue;
+            }
+            if let Loss::WorkerLost { record } = why {
+                g.deaths[k] += 1;
+                g.record_deaths[k] += u32::from(record);
+                // Fresh names that vanish on purpose cannot get a candidate marked failed: one of
+                // its deaths at least must be of a worker with a track record.
+                if g.deaths[k] >= max_attempts && g.record_deaths[k] > 0 {
+                    poisoned.push(i);
+                    continue;
+                }
+            }
+            if !g.in_pending[k] {
+                requeued += 1;
+            }
+            g.push_pending(i, now);
+        }
+        let generation = g.number;
+        match why {
+            Loss::WorkerLost { .. } | Loss::Forgotten => self.counters.requeued_lost_worker += requeued,
+            Loss::Deadline => self.counters.requeued_deadline += requeued,
+            Loss::RouterLost => self.counters.requeued_router_lost += requeued,
+            Loss::Stalled => self.counters.requeued_stalled += requeued,
+        }
+        for i in poisoned {
+            self.counters.poisoned += 1;
+            let run = &self.run;
+            self.log.log(
+                now,
+                Level::Warn,
+                "poisoned",
+                || {
+                    format!(
+                        "run {run}: generation {generation}, candidate {i} lost {max_attempts} workers: marked failed"
+                    )
+                },
+                &mut self.out_log,
+            );
+            let reason = format!("evaluation lost {max_attempts} workers (each died or vanished while evaluating it)");
+            self.record(now, generation, i, Err(reason), Source::Poisoned);
+        }
+    }
+
+    /// Records a result unless the candidate has one; returns whether it was recorded.
+    pub(super) fn record(
+        &mut self,
+        now: Now,
+        generation: u32,
+        index: u32,
+        evaluation: Evaluation,
+        source: Source,
+    ) -> bool {
+        let Some(g) = self.generation.as_mut().filter(|g| g.number == generation) else { return false };
+        let Some(slot) = g.recorded.get_mut(index as usize) else { return false };
+        if *slot {
+            return false;
+        }
+        *slot = true;
+        g.digests[index as usize] = digest(&evaluation);
+        g.n_recorded += 1;
+        g.last_progress = now;
+        self.stalled = false;
+        self.counters.results += 1;
+        self.records.push(Action::Record { generation, index, evaluation, source });
+        true
+    }
+
+    /// A generation without any result for the stall timeout: every active lease is re-queued.
+    pub(super) fn watchdog(&mut self, now: Now, out: &mut Vec<Action>) {
+        let Some(g) = self.generation.as_ref() else { return };
+        let timeout = self.settings.stall_timeout.unwrap_or_else(|| {
+            let typical = self.last_generation_time.map_or(Duration::ZERO, |t| t.saturating_mul(10));
+            typical.max(self.settings.stall_floor)
+        });
+        if g.is_complete() || now.saturating_sub(g.last_progress) < timeout || self.deadlines.is_empty() {
+            return;
+        }
+        let number = g.number;
+        let left = g.items.len() - g.n_recorded;
+        let active: Vec<LeaseId> = self.deadlines.iter().map(|(_, id)| *id).collect();
+        let mut holders: BTreeMap<Box<str>, usize> = BTreeMap::new();
+        for id in active {
+            if let Some(l) = self.leases.get(&id) {
+                *holders.entry(l.worker.clone()).or_default() += l.items.len();
+            }
+            self.lose_lease(now, id, Loss::Stalled);
+        }
+        let shown: Vec<String> = holders.iter().take(10).map(|(w, n)| format!("{w} ({n})")).collect();
+        let more = holders.len().saturating_sub(10);
+        let run = &self.run;
+        self.out_log.push(LogLine {
+            level: Level::Warn,
+            text: format!(
+                "run {run}: generation {number} stalled: no result for {:.0} s, {left} candidates missing; re-queued the leases of {}{}",
+                timeout.as_secs_f64(),
+                shown.join(", "),
+                if more > 0 { format!(" and {more} more workers") } else { String::new() }
+            ),
+        });
+        self.counters.stalls += 1;
+        self.stalled = true;
+        if let Some(g) = self.generation.as_mut() {
+            g.last_progress = now;
+        }
+        out.push(Action::Stalled);
+    }
+}

@@ -1,0 +1,432 @@
+//! Leases: their size (fair shares), making and closing them, losing them (deadline, worker
+//! gone), taking results in under a lease, and copies of late leases at a generation's tail.
+
+use super::*;
+
+impl Dispatcher {
+    /// Removes a lease from the open table (whatever its state) and remembers who held it.
+    pub(super) fn close_lease(&mut self, id: LeaseId) -> Option<Lease> {
+        let lease = self.leases.remove(&id)?;
+        if lease.active {
+            self.deactivate(id, &lease);
+        } else {
+            self.overdue_items -= lease.items.len();
+        }
+        if let Some(seq) = lease.overdue_seq {
+            self.overdue.remove(&seq);
+        }
+        self.closed.insert(id, ClosedLease { worker: lease.worker.clone() });
+        self.closed_order.push_back(id);
+        // Closed leases only serve acknowledgements: keep the most recent few.
+        let cap = 2 * self.generation.as_ref().map_or(0, |g| g.items.len()) + 2 * self.settings.max_workers.min(4096);
+        while self.closed_order.len() > cap.max(64) {
+            if let Some(old) = self.closed_order.pop_front() {
+                self.closed.remove(&old);
+            }
+        }
+        Some(lease)
+    }
+
+    /// Bookkeeping of an active lease that stops being active: its worker's share and deadline,
+    /// its candidates' holder counts.
+    pub(super) fn deactivate(&mut self, id: LeaseId, lease: &Lease) {
+        self.deadlines.remove(&(lease.deadline, id));
+        self.copyable.remove(&(lease.issued, id));
+        // What this lease held may now be held once only, by a related lease: copyable again.
+        for other in &lease.related {
+            if let Some(l) = self.leases.get(other)
+                && l.active
+            {
+                self.copyable.insert((l.issued, *other));
+            }
+        }
+        if let Some(w) = self.workers.get_mut(&lease.worker) {
+            w.leases.retain(|l| *l != id);
+            w.outstanding = w.outstanding.saturating_sub(lease.items.len());
+        }
+        if let Some(g) = self.generation.as_mut() {
+            for &i in &lease.items {
+                g.holders[i as usize] = g.holders[i as usize].saturating_sub(1);
+            }
+        }
+    }
+
+    /// An active lease's candidates go back to the queue; the lease stays open (overdue) so a late
+    /// result is still taken.
+    pub(super) fn lose_lease(&mut self, now: Now, id: LeaseId, why: Loss) -> Vec<u32> {
+        let Some(mut lease) = self.leases.remove(&id) else { return vec![] };
+        if !lease.active {
+            self.leases.insert(id, lease);
+            return vec![];
+        }
+        self.deactivate(id, &lease);
+        lease.active = false;
+        lease.overdue_seq = Some(self.next_overdue_seq);
+        self.overdue.insert(self.next_overdue_seq, id);
+        self.next_overdue_seq += 1;
+        let items = lease.items.clone();
+        let loser = self.name_digest(&lease.worker);
+        if let Some(g) = self.generation.as_mut() {
+            for &i in &items {
+                g.lost_by[i as usize] = Some(loser);
+            }
+        }
+        self.overdue_items += items.len();
+        self.leases.insert(id, lease);
+        // Overdue leases are kept within a budget of twice the generation's candidates.
+        let budget = 2 * self.generation.as_ref().map_or(0, |g| g.items.len());
+        while self.overdue_items > budget {
+            let Some((_, old)) = self.overdue.pop_first() else { break };
+            if let Some(l) = self.leases.get_mut(&old) {
+                l.overdue_seq = None;
+            }
+            self.close_lease(old);
+        }
+        self.requeue(now, &items, why);
+        items
+    }
+
+    /// Checks a batch of results against its lease and records what is new; the lease is closed
+    /// and the candidates it had but that came back without a result are re-queued. Returns the
+    /// lease id to acknowledge (always: resending would not change the verdict).
+    pub(super) fn take_results(&mut self, now: Now, sender: &str, batch: ResultBatch) -> LeaseId {
+        let id = batch.lease;
+        let n_items = batch.items.len() as u64;
+        let Some(lease) = self.leases.get(&id) else {
+            match self.closed.get(&id) {
+                Some(c) if *c.worker == *sender => {
+                    self.counters.late += n_items;
+                    self.compare_with_past(now, sender, &batch);
+                }
+                Some(_) => self.refused(now, "not-lease-holder", n_items.max(1), || {
+                    format!("worker {sender} handed in results of a lease issued to another worker")
+                }),
+                None => self.refused(now, "unknown-lease", n_items.max(1), || {
+                    format!(
+                        "worker {sender} handed in results of lease {id}, which was never issued (or is long closed)"
+                    )
+                }),
+            }
+            return id;
+        };
+        if *lease.worker != *sender {
+            self.refused(now, "not-lease-holder", n_items.max(1), || {
+                format!("worker {sender} handed in results of a lease issued to another worker")
+            });
+            return id;
+        }
+        let was_active = lease.active;
+        let on_time = now <= lease.deadline;
+        let issued = lease.issued;
+        let lease = self.close_lease(id).expect("looked up above");
+        let Some(generation) = self.generation.as_ref().map(|g| g.number) else { return id };
+        let mut items: Vec<u32> = lease.items.clone();
+        items.sort_unstable();
+        let mut returned = vec![false; items.len()];
+        let mut complete = true;
+        let shape = self.shape;
+        for item in batch.items {
+            let position = (item.generation == generation).then(|| items.binary_search(&item.index).ok()).flatten();
+            let Some(p) = position else {
+                complete = false;
+                self.refused(now, "not-in-lease", 1, || {
+                    format!(
+                        "worker {sender} handed in candidate {}:{} under a lease without it",
+                        item.generation, item.index
+                    )
+                });
+                continue;
+            };
+            let evaluation = match item.evaluation {
+                Ok(s) if s.objectives.len() != shape.n_objectives || s.constraints.len() != shape.n_constraints => {
+                    complete = false;
+                    self.refused(now, "bad-result", 1, || {
+                        format!(
+                            "worker {sender}: {} objectives and {} constraints, the problem has {} and {}",
+                            s.objectives.len(),
+                            s.constraints.len(),
+                            shape.n_objectives,
+                            shape.n_constraints
+                        )
+                    });
+                    continue;
+                }
+                Ok(s) if !s.objectives.iter().chain(&s.constraints).all(|v| v.is_finite()) => {
+                    complete = false;
+                    self.refused(now, "bad-result", 1, || {
+                        format!("worker {sender}: a non-finite objective or constraint")
+                    });
+                    continue;
+                }
+                Ok(s) => Ok(s),
+                Err(reason) => Err(protocol::bounded_reason(reason)),
+            };
+            if returned[p] {
+                self.counters.duplicates += 1;
+                continue;
+            }
+            returned[p] = true;
+            let source = Source::Lease { lease: id, worker: lease.worker.clone() };
+            let bits = digest(&evaluation);
+            if !self.record(now, generation, item.index, evaluation, source) {
+                let first = self.generation.as_ref().map_or(bits, |g| g.digests[item.index as usize]);
+                if first != bits {
+                    self.counters.mismatches += 1;
+                    let index = item.index;
+                    self.warn(now, "mismatch", || {
+                        format!(
+                            "worker {sender} sent a result for candidate {index} that differs from the one recorded"
+                        )
+                    });
+                }
+                if was_active {
+                    self.counters.duplicates += 1;
+                } else {
+                    self.counters.late += 1;
+                }
+            }
+        }
+        complete &= returned.iter().all(|r| *r);
+        if was_active {
+            if let Some(w) = self.workers.get_mut(sender) {
+                if complete && on_time {
+                    w.probation = false;
+                    let per_candidate = now.saturating_sub(issued).as_secs_f64() / items.len().max(1) as f64;
+                    let previous =
+                        w.observed.replace(w.observed.map_or(per_candidate, |o| 0.5 * o + 0.5 * per_candidate));
+                    let first_record = !std::mem::replace(&mut w.record, true);
+                    let observed = w.observed;
+                    self.record_holders += usize::from(first_record);
+                    self.change_speed(previous, observed);
+                } else if !complete {
+                    w.probation = true;
+                }
+            }
+            // What the lease had but did not bring back goes to others at once.
+            let missing: Vec<u32> = items.iter().zip(&returned).filter(|(_, r)| !**r).map(|(i, _)| *i).collect();
+            if !missing.is_empty() {
+                let loser = self.name_digest(sender);
+                let g = self.generation.as_mut().expect("checked above");
+                for &i in &missing {
+                    g.lost_by[i as usize] = Some(loser);
+                }
+                let mut requeued = 0;
+                for &i in missing.iter().rev() {
+                    if !g.recorded[i as usize] && g.holders[i as usize] == 0 && !g.in_pending[i as usize] {
+                        requeued += 1;
+                    }
+                    g.push_pending(i, now);
+                }
+                self.counters.requeued_returned_without += requeued;
+            }
+        }
+        id
+    }
+
+    /// Late results of the previous generation, compared with what was recorded: a difference is
+    /// a mismatch (a worker that lies, or evaluates another way).
+    pub(super) fn compare_with_past(&mut self, now: Now, sender: &str, batch: &ResultBatch) {
+        let Some((number, digests)) = &self.past else { return };
+        let differing = batch
+            .items
+            .iter()
+            .filter(|item| item.generation == *number)
+            .filter(|item| digests.get(item.index as usize).is_some_and(|d| *d != digest(&item.evaluation)))
+            .count() as u64;
+        if differing > 0 {
+            self.counters.mismatches += differing;
+            self.warn(now, "mismatch", || {
+                format!("worker {sender} sent {differing} late results that differ from the ones recorded")
+            });
+        }
+    }
+
+    /// How many candidates a worker gets now: enough for about `target_lease_time` of its measured
+    /// speed, within its fair share of the generation, a share of the remaining queue, and the
+    /// size limits. A worker on probation gets one.
+    pub(super) fn lease_size(&self, w: &Worker, pending: usize, n_items: usize) -> usize {
+        if w.probation {
+            return 1;
+        }
+        let target = self.settings.target_lease_time.as_secs_f64();
+        let by_time = match (w.observed, w.claimed) {
+            (Some(per_candidate), _) => (target / per_candidate.max(1e-9)).min(1e9) as usize,
+            (None, Some(thread_seconds)) => (w.threads as f64 * target / thread_seconds).min(1e9) as usize,
+            // Unmeasured: a small first lease, to measure.
+            (None, None) => 2 * w.threads as usize,
+        };
+        let by_lease_bytes = self.settings.max_lease_bytes / (8 * self.shape.n_vars + 24);
+        let by_result_bytes = self.settings.max_result_bytes
+            / (8 * (self.shape.n_objectives + self.shape.n_constraints) + 24 + limits::MAX_REASON_BYTES / 8);
+        let active = self.activity.len().max(1);
+        let by_tail = pending.div_ceil(active);
+        let fair_share = n_items.div_ceil(active).saturating_sub(w.outstanding);
+        by_time
+            .max(1)
+            .min(by_lease_bytes)
+            .min(by_result_bytes)
+            .min(by_tail)
+            .min(fair_share)
+            .min(limits::MAX_LEASE_ITEMS)
+    }
+
+    pub(super) fn make_lease(&mut self, now: Now, worker: &str, acked: Option<LeaseId>) -> Option<LeaseReply> {
+        let g = self.generation.as_ref()?;
+        let w = self.workers.get(worker)?;
+        if w.leases.len() >= self.settings.max_leases_per_worker {
+            return None;
+        }
+        let per_candidate = w.observed.or(self.run_speed());
+        let size = self.lease_size(w, g.pending.len(), g.items.len());
+        let excluded = (self.activity.len() > 1).then(|| self.name_digest(worker));
+        // Candidates that lost a worker go to workers with a track record while one is around.
+        let deaths_allowed = w.record || !self.record_holder_around(now);
+        let mut picked = self.take_pending(now, size, excluded, deaths_allowed);
+        let mut copy_of = None;
+        if picked.is_empty()
+            && let Some((original, items)) = self.late_copies(now, worker)
+        {
+            self.counters.speculated += items.len() as u64;
+            copy_of = Some(original);
+            picked = items;
+        }
+        if picked.is_empty() {
+            return None;
+        }
+        let g = self.generation.as_mut()?;
+        for &i in &picked {
+            g.holders[i as usize] += 1;
+        }
+        let items: Vec<WorkItem> = picked.iter().map(|&i| g.items[i as usize].clone()).collect();
+        let s = &self.settings;
+        let span = match per_candidate {
+            Some(per) => saturating_duration(s.deadline_factor * per * picked.len() as f64, s.max_deadline),
+            None => s.unmeasured_deadline,
+        };
+        let deadline = now.saturating_add(span.clamp(s.lease_floor, s.max_deadline.max(s.lease_floor)));
+        let id = next_id(&mut self.ids);
+        let w = self.workers.get_mut(worker)?;
+        w.leases.push(id);
+        w.outstanding += picked.len();
+        if let Some(original) = copy_of
+            && let Some(o) = self.leases.get_mut(&original)
+        {
+            o.related.push(id);
+        }
+        let lease = Lease {
+            worker: worker.into(),
+            items: picked,
+            issued: now,
+            deadline,
+            active: true,
+            overdue_seq: None,
+            related: copy_of.into_iter().collect(),
+        };
+        self.leases.insert(id, lease);
+        self.deadlines.insert((deadline, id));
+        self.copyable.insert((now, id));
+        self.counters.leases += 1;
+        Some(LeaseReply { acked, lease: id, items })
+    }
+
+    /// Up to `size` candidates from the front of the queue, skipping what was recorded or leased
+    /// since it was queued, and, within a few: what the `excluded` worker lost last; unless
+    /// `deaths_allowed`, candidates whose lease died with a worker, for the first `hold` after they
+    /// were queued (so that the two rules together cannot keep a candidate from everyone).
+    pub(super) fn take_pending(
+        &mut self,
+        now: Now,
+        size: usize,
+        excluded: Option<u64>,
+        deaths_allowed: bool,
+    ) -> Vec<u32> {
+        let hold = self.settings.hold;
+        let Some(g) = self.generation.as_mut() else { return vec![] };
+        let mut picked = Vec::with_capacity(size.min(g.pending.len()));
+        let mut skipped = Vec::new();
+        while let Some(&i) = g.pending.front() {
+            let k = i as usize;
+            if g.recorded[k] || g.holders[k] > 0 {
+                g.pending.pop_front();
+                g.in_pending[k] = false;
+                continue;
+            }
+            if picked.len() == size {
+                break;
+            }
+            let refused = (excluded.is_some() && g.lost_by[k] == excluded)
+                || (g.deaths[k] > 0 && !deaths_allowed && now.saturating_sub(g.queued_at[k]) < hold);
+            if refused {
+                if skipped.len() >= 64 {
+                    break;
+                }
+                skipped.push(g.pending.pop_front().expect("front"));
+                continue;
+            }
+            // A candidate whose lease died with its worker goes out alone: if it kills workers,
+            // it kills no other candidate's lease.
+            if g.deaths[k] > 0 {
+                if picked.is_empty() {
+                    picked.push(i);
+                    g.pending.pop_front();
+                    g.in_pending[k] = false;
+                }
+                break;
+            }
+            picked.push(i);
+            g.pending.pop_front();
+            g.in_pending[k] = false;
+        }
+        for i in skipped.into_iter().rev() {
+            g.pending.push_front(i);
+        }
+        picked
+    }
+
+    /// At the tail of a generation (nothing queued), candidates of another worker's late lease
+    /// (a straggler, a hung worker, a hoarder) for this idle one, and the lease they copy: the
+    /// first result wins, so a generation never waits for a deadline while a worker is free. A
+    /// lease is late once `speculate_after` and three times its expected time (at the fastest
+    /// worker's speed) have passed; each candidate is copied once, never to a worker on probation.
+    /// Leases with nothing left to copy are dropped from the scan as they are met.
+    pub(super) fn late_copies(&mut self, now: Now, worker: &str) -> Option<(LeaseId, Vec<u32>)> {
+        let w = self.workers.get(worker)?;
+        if w.probation || w.leases.len() >= self.settings.max_leases_per_worker {
+            return None;
+        }
+        let per = self.run_speed().unwrap_or(0.0);
+        let g = self.generation.as_ref()?;
+        let (mut exhausted, mut found, mut looked_at) = (Vec::new(), None, 0);
+        for &(issued, id) in &self.copyable {
+            if now.saturating_sub(issued) < self.settings.speculate_after || looked_at == 64 {
+                break;
+            }
+            let Some(lease) = self.leases.get(&id) else {
+                exhausted.push((issued, id));
+                continue;
+            };
+            let late: Vec<u32> = lease
+                .items
+                .iter()
+                .copied()
+                .filter(|&i| !g.recorded[i as usize] && g.holders[i as usize] == 1 && g.deaths[i as usize] == 0)
+                .collect();
+            if late.is_empty() {
+                exhausted.push((issued, id));
+                continue;
+            }
+            looked_at += 1;
+            let expected = saturating_duration(3.0 * per * lease.items.len() as f64, self.settings.max_deadline);
+            if &*lease.worker == worker || now.saturating_sub(issued) < expected {
+                continue;
+            }
+            let size = self.lease_size(w, late.len(), g.items.len());
+            found = Some((id, late.into_iter().take(size).collect()));
+            break;
+        }
+        for key in exhausted {
+            self.copyable.remove(&key);
+        }
+        found
+    }
+}

@@ -1,0 +1,356 @@
+//! The dispatcher: every decision the coordinator's end of the bus makes, as a pure state machine.
+//! Events go in (a pull with the results it carries, a worker's liveliness token appearing or
+//! vanishing, a new generation, the end of the run, a clock tick) and actions come out (replies to
+//! pulls, recorded results, log lines). It never touches Zenoh, threads or a clock: the time is an
+//! argument, so tests drive it with a fake one. [`super`] is the thin Zenoh adapter around it.
+//!
+//! Nothing a participant sends is trusted. What holds whatever arrives (checked after every step
+//! of random interleavings of honest and hostile workers by `tests/dispatcher_model.rs`):
+//! - each candidate of a generation is recorded exactly once, and only from a lease that
+//!   contained it and was issued to the worker handing it in (lease ids are 128 random bits);
+//! - every pull is answered exactly once: a lease, `Wait`, `Done`, or an error;
+//! - a generation completes while one honest worker lives: candidates of a lease go back to the
+//!   queue when its worker vanishes, its deadline passes, it is handed back without them, or the
+//!   watchdog sees no progress;
+//! - memory is O(population + `max_workers`): every table has a bound;
+//! - no input panics it: every number from the wire is validated or clamped, deadline arithmetic
+//!   saturates.
+//!
+//! The rooms: [`types`] (what goes in and comes out), `pulls` (answering a pull, the tick),
+//! `generation` (the queue of a generation, recording, the watchdog), `leases` (making,
+//! closing and losing leases, taking results in, tail copies), `workers` (the bounded table of
+//! workers, their speeds and track records).
+
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
+use std::time::Duration;
+
+use rand::Rng;
+use rand_chacha::ChaCha20Rng;
+
+use common::log_limit::{Level, LogLimiter, LogLine};
+use common::problems::Evaluation;
+use common::protocol::{
+    self, DecodeError, DoneReply, LeaseId, LeaseReply, Message, PullRequest, ResultBatch, WaitReply, WorkItem, limits,
+};
+
+mod generation;
+mod leases;
+mod pulls;
+mod types;
+mod workers;
+
+pub use types::{
+    Action, BusCounters, BusStatus, DispatchSettings, Event, Footprint, Now, ProblemShape, PullId, Source,
+};
+
+/// Why a lease stops being active.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Loss {
+    Deadline,
+    /// Its worker vanished: a death of its candidates (`record`: the worker had a track record).
+    WorkerLost {
+        record: bool,
+    },
+    /// Its worker was forgotten (a full table): no death.
+    Forgotten,
+    RouterLost,
+    Stalled,
+}
+
+/// How a worker leaves the table.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Departure {
+    /// Its liveliness token vanished.
+    Vanished { router_lost: bool },
+    /// The table was full and it had nothing under way worth keeping.
+    Forgotten,
+}
+
+struct Lease {
+    worker: Box<str>,
+    items: Vec<u32>,
+    issued: Now,
+    deadline: Now,
+    /// Active: its candidates count as held. Overdue: they were re-queued, but a late result is
+    /// still taken (first result wins).
+    active: bool,
+    /// Its place in the queue of overdue leases, once overdue.
+    overdue_seq: Option<u64>,
+    /// The lease it copies, or the copies made of it: when one stops being active, the others'
+    /// candidates may be copyable again.
+    related: Vec<LeaseId>,
+}
+
+/// A lease no longer open: only who held it, to acknowledge a resend and classify stray results.
+struct ClosedLease {
+    worker: Box<str>,
+}
+
+struct Generation {
+    number: u32,
+    items: Vec<WorkItem>,
+    recorded: Vec<bool>,
+    /// A digest of each recorded result, to notice a second result that differs.
+    digests: Vec<u64>,
+    /// Active leases holding each candidate.
+    holders: Vec<u16>,
+    in_pending: Vec<bool>,
+    /// Leases of each candidate that died with their worker, and how many of those workers had a
+    /// track record.
+    deaths: Vec<u32>,
+    record_deaths: Vec<u32>,
+    /// When each candidate was last queued: one refused to every worker that pulled (see
+    /// `take_pending`) for `hold` goes to anyone.
+    queued_at: Vec<Now>,
+    /// The worker (by a digest of its name) that last lost each candidate: its lease came back
+    /// without it, passed its deadline, or was stalled. It is not given that candidate again
+    /// while another worker is active, so a worker cannot keep a candidate from the others by
+    /// taking it back each time it loses it.
+    lost_by: Vec<Option<u64>>,
+    pending: VecDeque<u32>,
+    n_recorded: usize,
+    started: Now,
+    last_progress: Now,
+}
+
+impl Generation {
+    fn push_pending(&mut self, i: u32, now: Now) {
+        let k = i as usize;
+        if !self.recorded[k] && self.holders[k] == 0 && !self.in_pending[k] {
+            self.in_pending[k] = true;
+            self.queued_at[k] = now;
+            self.pending.push_front(i);
+        }
+    }
+
+    fn is_complete(&self) -> bool {
+        self.n_recorded == self.items.len()
+    }
+}
+
+struct Worker {
+    /// Its active leases.
+    leases: Vec<LeaseId>,
+    /// Candidates in them.
+    outstanding: usize,
+    /// Wall time per candidate measured on the coordinator's clock (issue to return), s.
+    observed: Option<f64>,
+    /// Its own claim, thread-seconds per candidate (clamped).
+    claimed: Option<f64>,
+    threads: u32,
+    last_pull: Option<Now>,
+    /// A lease of it passed its deadline or came back incomplete: one candidate per lease until a
+    /// lease comes back whole and in time.
+    probation: bool,
+    /// Key of its held pull in `held`, if any.
+    held: Option<(Now, PullId)>,
+    /// It pulled during this run and has not been told `Done` yet.
+    owed_done: bool,
+    /// It has handed back a whole lease in time: its death counts against a candidate, and it may
+    /// evaluate candidates that killed others.
+    record: bool,
+}
+
+struct HeldPull {
+    pull: PullId,
+    worker: Box<str>,
+    threads: u32,
+    claimed: Option<f64>,
+    acked: Option<LeaseId>,
+    /// When it arrived: it is answered `Wait` `hold` after this, however often it was re-held.
+    since: Now,
+}
+
+/// The state machine. See the module's documentation.
+pub struct Dispatcher {
+    run: String,
+    digest: u64,
+    shape: ProblemShape,
+    settings: DispatchSettings,
+    ids: ChaCha20Rng,
+    generation: Option<Generation>,
+    finished_at: Option<Now>,
+    /// Open leases of the current generation (active and overdue).
+    leases: HashMap<LeaseId, Lease>,
+    /// Active leases by deadline.
+    deadlines: BTreeSet<(Now, LeaseId)>,
+    /// Overdue leases, oldest first, and the candidates they name (evicted beyond a budget).
+    overdue: BTreeMap<u64, LeaseId>,
+    overdue_items: usize,
+    next_overdue_seq: u64,
+    /// Active leases that may still have a candidate to copy at a generation's tail, oldest first
+    /// (pruned lazily: one found with nothing to copy leaves until a related lease changes).
+    copyable: BTreeSet<(Now, LeaseId)>,
+    closed: HashMap<LeaseId, ClosedLease>,
+    closed_order: VecDeque<LeaseId>,
+    workers: HashMap<Box<str>, Worker>,
+    /// Workers in the order they joined, to find an idle one to forget when the table is full
+    /// (a forgotten worker that pulls again is looked up on the bus: [`Action::CheckToken`]).
+    join_order: VecDeque<Box<str>>,
+    /// Workers by the time of their last pull, for the count of active ones.
+    activity: BTreeSet<(Now, Box<str>)>,
+    held: BTreeMap<(Now, PullId), HeldPull>,
+    /// Pulls of names whose token has not been seen (yet).
+    tokenless: BTreeMap<(Now, PullId), HeldPull>,
+    /// Workers gone while we had lost the router: maybe only the router restarted.
+    suspects: HashMap<Box<str>, (Now, Vec<u32>)>,
+    /// The workers' measured wall times per candidate (as `f64` bits, which order like the
+    /// numbers for these non-negative values), with how many workers have each: the fastest sets
+    /// what a lease is expected to take when its own worker is unmeasured. A slow worker, honest or
+    /// not, cannot raise it.
+    speeds: BTreeMap<u64, usize>,
+    /// Workers present that have handed back a whole lease in time, and when one of them last
+    /// pulled: while one is around, it judges candidates that killed others.
+    record_holders: usize,
+    last_record_pull: Option<Now>,
+    /// Keys the digests of worker names in `lost_by`.
+    names: std::hash::RandomState,
+    last_generation_time: Option<Duration>,
+    /// The previous generation's number and the digests of its results, to compare late ones.
+    past: Option<(u32, Vec<u64>)>,
+    stalled: bool,
+    counters: BusCounters,
+    log: LogLimiter,
+    joined_since_summary: u64,
+    left_since_summary: u64,
+    last_summary: Option<Now>,
+    last_idle_log: Option<Now>,
+    /// Lines and records made while handling an event, appended to its actions at the end.
+    out_log: Vec<LogLine>,
+    records: Vec<Action>,
+}
+
+/// Lease ids are drawn from a ChaCha20 stream the adapter seeds from the OS.
+fn next_id(ids: &mut ChaCha20Rng) -> LeaseId {
+    LeaseId(((ids.next_u64() as u128) << 64) | ids.next_u64() as u128)
+}
+
+/// `seconds` as a duration, saturating at `max` (and 0 for anything not positive).
+fn saturating_duration(seconds: f64, max: Duration) -> Duration {
+    if seconds.is_nan() || seconds <= 0.0 {
+        return Duration::ZERO;
+    }
+    Duration::try_from_secs_f64(seconds).map_or(max, |d| d.min(max))
+}
+
+impl Dispatcher {
+    pub fn new(run: String, digest: u64, shape: ProblemShape, settings: DispatchSettings, ids: ChaCha20Rng) -> Self {
+        let log = LogLimiter::new(settings.log_period);
+        Self {
+            run,
+            digest,
+            shape,
+            settings,
+            ids,
+            generation: None,
+            finished_at: None,
+            leases: HashMap::new(),
+            deadlines: BTreeSet::new(),
+            overdue: BTreeMap::new(),
+            overdue_items: 0,
+            next_overdue_seq: 0,
+            copyable: BTreeSet::new(),
+            closed: HashMap::new(),
+            closed_order: VecDeque::new(),
+            workers: HashMap::new(),
+            join_order: VecDeque::new(),
+            activity: BTreeSet::new(),
+            held: BTreeMap::new(),
+            tokenless: BTreeMap::new(),
+            suspects: HashMap::new(),
+            speeds: BTreeMap::new(),
+            record_holders: 0,
+            last_record_pull: None,
+            names: std::hash::RandomState::new(),
+            last_generation_time: None,
+            past: None,
+            stalled: false,
+            counters: BusCounters::default(),
+            log,
+            joined_since_summary: 0,
+            left_since_summary: 0,
+            last_summary: None,
+            last_idle_log: None,
+            out_log: Vec::new(),
+            records: Vec::new(),
+        }
+    }
+
+    pub fn counters(&self) -> &BusCounters {
+        &self.counters
+    }
+
+    pub fn status(&self) -> BusStatus {
+        BusStatus { workers: self.workers.len(), stalled: self.stalled }
+    }
+
+    pub fn footprint(&self) -> Footprint {
+        Footprint {
+            leases: self.leases.len(),
+            active_leases: self.deadlines.len(),
+            lease_items: self.leases.values().map(|l| l.items.len()).sum(),
+            closed_leases: self.closed.len(),
+            workers: self.workers.len(),
+            held_pulls: self.held.len(),
+            tokenless_pulls: self.tokenless.len(),
+            active_workers: self.activity.len(),
+            pending: self.generation.as_ref().map_or(0, |g| g.pending.len()),
+        }
+    }
+
+    /// The run is over and every worker that took part has been told so (or has left, or the
+    /// linger has passed). Tokens that never pulled are not waited for.
+    pub fn is_done(&self, now: Now) -> bool {
+        self.finished_at.is_some_and(|t| {
+            !self.workers.values().any(|w| w.owed_done) || now.saturating_sub(t) >= self.settings.done_linger
+        })
+    }
+
+    /// Reacts to one event; the actions it takes are appended to `out`.
+    pub fn handle(&mut self, now: Now, event: Event, out: &mut Vec<Action>) {
+        match event {
+            Event::Pull { pull, message } => self.on_pull(now, pull, message, out),
+            Event::WorkerAppeared { name } => self.on_appeared(now, name, out),
+            Event::WorkerVanished { name, router_lost } => self.on_vanished(now, &name, router_lost, out),
+            Event::Generation { generation, items } => self.start_generation(now, generation, items, out),
+            Event::Finish => self.finish(now, out),
+            Event::Tick => self.on_tick(now, out),
+        }
+        out.append(&mut self.records);
+        out.extend(self.out_log.drain(..).map(Action::Log));
+    }
+
+    fn refuse_count(&mut self, reason: &'static str, n: u64) {
+        *self.counters.refused.entry(reason).or_default() += n;
+    }
+
+    /// Counts a refusal and logs it (rate-limited per reason).
+    fn refused(&mut self, now: Now, reason: &'static str, n: u64, detail: impl FnOnce() -> String) {
+        self.refuse_count(reason, n);
+        let run = &self.run;
+        self.log.log(
+            now,
+            Level::Warn,
+            reason,
+            || format!("run {run}: refused ({reason}): {}", detail()),
+            &mut self.out_log,
+        );
+    }
+
+    fn warn(&mut self, now: Now, reason: &'static str, text: impl FnOnce() -> String) {
+        let run = &self.run;
+        self.log.log(now, Level::Warn, reason, || format!("run {run}: {}", text()), &mut self.out_log);
+    }
+}
+
+/// A 64-bit digest of a result's exact bits (FNV-1a), to compare two results of one candidate.
+fn digest(evaluation: &Evaluation) -> u64 {
+    let fnv = |h: u64, bytes: &[u8]| bytes.iter().fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    let h = 0xcbf2_9ce4_8422_2325u64;
+    match evaluation {
+        Ok(s) => {
+            s.objectives.iter().chain(&s.constraints).fold(fnv(h, b"ok"), |h, v| fnv(h, &v.to_bits().to_le_bytes()))
+        }
+        Err(reason) => fnv(fnv(h, b"err"), reason.as_bytes()),
+    }
+}
