@@ -17,6 +17,30 @@
 //! - [`checkpoint`]: complete run state after each generation, for `coordinator resume`.
 //! - [`config`]: the run configuration file.
 //! - [`cli`]: the command line.
+//!
+//! # Example: NSGA-II on ZDT1, evaluated on this process's threads
+//! ```
+//! use std::sync::Arc;
+//!
+//! use common::problems::{Benchmark, Problem};
+//! use coordinator::evaluator::DirectEvaluator;
+//! use coordinator::indicators::igd;
+//! use coordinator::optimizer::Nsga2Params;
+//! use coordinator::run::optimise;
+//!
+//! let problem: Arc<dyn Problem> = Arc::new(Benchmark::Zdt1);
+//! let params = Nsga2Params { pop_size: 100, generations: 100, seed: 7, ..Nsga2Params::default() };
+//! let mut evaluator = DirectEvaluator::new(problem.clone(), 2);
+//! let outcome = optimise(problem.as_ref(), params, &mut evaluator, &mut |row| {
+//!     // one history row per generation: evaluations so far, hypervolume, ...
+//!     assert!(row.evaluations > 0);
+//! })?;
+//! let front = outcome.front_objectives();
+//! // ZDT1's true front is f2 = 1 - sqrt(f1); after 10,000 evaluations the front is close to it.
+//! let distance = igd(&front, &problem.pareto_front().expect("ZDT1 knows its front"));
+//! assert!(distance < 0.02, "IGD {distance}");
+//! # Ok::<(), anyhow::Error>(())
+//! ```
 
 pub mod bus;
 pub mod checkpoint;

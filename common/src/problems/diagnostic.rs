@@ -53,7 +53,9 @@ impl Problem for Diagnostic {
                     std::process::abort();
                 }
                 if self.busy_us > 0.0 {
-                    let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(self.busy_us * 1e-6);
+                    // Clamped as the spec's budget is, so a hand-built value cannot panic here.
+                    let busy_us = self.busy_us.min(super::budget::MAX_DIAGNOSTIC_BUSY_US);
+                    let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(busy_us * 1e-6);
                     while std::time::Instant::now() < until {
                         std::hint::spin_loop();
                     }

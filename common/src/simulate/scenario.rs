@@ -89,17 +89,35 @@ impl Scenario {
 
 /// A scenario with its road sampled on the half-step grid.
 #[derive(Clone, Debug)]
+///
+/// Its fields are private so that the grid and the sampled road always agree: it is made only
+/// by [`Scenario::prepare`], which validates the scenario.
 pub struct PreparedScenario {
-    pub scenario: Scenario,
+    pub(crate) scenario: Scenario,
     /// Number of steps; the grid is t_k = k dt for k = 0..=n_steps.
-    pub n_steps: usize,
+    pub(crate) n_steps: usize,
     /// Road heights under the wheels at t = i dt / 2, i = 0..=2 n_steps.
     pub(super) road_half_steps: Vec<[f64; N_CORNERS]>,
     /// Also compute the comfort sums (Wk filter, r.m.s., VDV); about 10 % more work per step.
-    pub comfort: bool,
+    pub(crate) comfort: bool,
 }
 
 impl PreparedScenario {
+    /// The scenario it was prepared from.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// Number of steps; the grid is t_k = k dt for k = 0..=n_steps.
+    pub fn n_steps(&self) -> usize {
+        self.n_steps
+    }
+
+    /// Whether the comfort sums (Wk filter, r.m.s., VDV) are computed.
+    pub fn comfort(&self) -> bool {
+        self.comfort
+    }
+
     /// The same scenario, computing the comfort sums (Wk filter, r.m.s., VDV) or not.
     pub fn with_comfort(self, comfort: bool) -> Self {
         Self { comfort, ..self }

@@ -66,7 +66,9 @@ fn bench_simulator(args: &BenchArgs) -> Result<()> {
     let prepared = Scenario::default().prepare()?;
     println!(
         "simulator: one thread, road R1, 5 s at dt = 1 ms ({} RK4 steps), {} random designs per kind, median of {}",
-        prepared.n_steps, args.designs, args.repeat
+        prepared.n_steps(),
+        args.designs,
+        args.repeat
     );
     println!("| suspension | evaluations/s | us/evaluation | Gflop/s |");
     println!("|---|---|---|---|");
@@ -83,7 +85,7 @@ fn bench_simulator(args: &BenchArgs) -> Result<()> {
         println!(
             "| {kind} | {per_second:.0} | {:.1} | {:.1} |",
             1e6 / per_second,
-            per_second * prepared.n_steps as f64 * FLOPS_PER_STEP / 1e9
+            per_second * prepared.n_steps() as f64 * FLOPS_PER_STEP / 1e9
         );
     }
     Ok(())
