@@ -9,6 +9,7 @@ use common::design::SuspensionKind;
 
 use super::Chosen;
 use crate::config::{Pick, RunConfig};
+use crate::indicators::{NORMALISED_REFERENCE, hypervolume, normalise};
 use crate::jobs::problem_spec;
 
 /// The paper's chosen designs (its Table 3), passive, active, semi-active.
@@ -110,17 +111,48 @@ pub(super) fn suspension_report(config: &RunConfig, chosen: &[Chosen]) -> String
         let _ = write!(sizes, " {} |", c.front_objectives.len());
     }
     let _ = writeln!(r, "{sizes}");
+    let _ = write!(r, "{}", fronts_on_one_scale(chosen));
     let _ = writeln!(r, "\n## Figures\n");
     let _ = writeln!(
         r,
         "- Pareto fronts, overlaid: ![fronts](fronts.svg) (`fronts.png`); one per kind: `front-<kind>.svg`."
     );
     let _ = writeln!(r, "- Time responses of the chosen designs: ![responses](responses.svg) (`responses.png`).");
-    let _ = writeln!(r, "- Hypervolume against evaluations: ![hypervolume](hypervolume.svg).");
+    let _ = writeln!(
+        r,
+        "- Hypervolume against evaluations, one panel per kind (each on its own scale): ![hypervolume](hypervolume.svg)."
+    );
     let _ = writeln!(
         r,
         "\nPer kind, `front.csv`/`front.json` hold the front, `history.csv` the history, `chosen.json` and `response.csv` the chosen design and its time response."
     );
+    r
+}
+
+/// The final fronts' hypervolumes with one normalisation for every kind (ideal and nadir over
+/// all their members, reference 1.1), so that kinds can be compared, unlike the history's.
+fn fronts_on_one_scale(chosen: &[Chosen]) -> String {
+    let fronts: Vec<&Vec<Vec<f64>>> = chosen.iter().map(|c| &c.front_objectives).collect();
+    let n = chosen[0].objective_names.len();
+    let all = || fronts.iter().flat_map(|f| f.iter()).filter(|o| o.len() == n);
+    let ideal: Vec<f64> = (0..n).map(|k| all().map(|o| o[k]).fold(f64::INFINITY, f64::min)).collect();
+    let nadir: Vec<f64> = (0..n).map(|k| all().map(|o| o[k]).fold(f64::NEG_INFINITY, f64::max)).collect();
+    if ideal.iter().zip(&nadir).any(|(lo, hi)| !(lo.is_finite() && hi.is_finite() && hi > lo)) {
+        return String::new();
+    }
+    let reference = vec![NORMALISED_REFERENCE; n];
+    let mut r = String::new();
+    let _ = writeln!(r, "\n## The fronts on one scale\n");
+    let _ = writeln!(
+        r,
+        "Hypervolume of each final front with every objective scaled to [0, 1] over all the kinds' fronts together \
+         (reference point {NORMALISED_REFERENCE} in every objective): larger is better, and kinds compare directly.\n"
+    );
+    let _ = writeln!(r, "| suspension | hypervolume |\n|---|---|");
+    for c in chosen {
+        let hv = hypervolume(&normalise(&c.front_objectives, &ideal, &nadir), &reference);
+        let _ = writeln!(r, "| {} | {hv:.4} |", c.kind);
+    }
     r
 }
 

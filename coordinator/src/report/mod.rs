@@ -65,8 +65,7 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
             if config.output.plots {
                 let points = objectives.iter().filter(|o| o.len() >= 2).map(|o| (o[0], o[1])).collect();
                 let series = [Series { label, points }];
-                let chart =
-                    Chart { title: "Final front", x_label: "f1", y_label: "f2", series: &series, scatter: true };
+                let chart = Chart::new("Final front", "f1", "f2", &series, true);
                 plots::save(&out.join("front"), &[chart], 1)?;
             }
             continue;
