@@ -3,6 +3,17 @@
 
 use super::*;
 
+/// What came back of an active lease, for [`Dispatcher::after_return`].
+struct Returned<'a> {
+    /// The lease's items, sorted.
+    items: &'a [u32],
+    /// Which of them came back with a valid result.
+    returned: &'a [bool],
+    complete: bool,
+    on_time: bool,
+    issued: Now,
+}
+
 impl Dispatcher {
     /// Removes a lease from the open table (whatever its state) and remembers who held it.
     pub(super) fn close_lease(&mut self, id: LeaseId) -> Option<Lease> {
@@ -124,7 +135,6 @@ impl Dispatcher {
         items.sort_unstable();
         let mut returned = vec![false; items.len()];
         let mut complete = true;
-        let shape = self.shape;
         for item in batch.items {
             let position = (item.generation == generation).then(|| items.binary_search(&item.index).ok()).flatten();
             let Some(p) = position else {
@@ -137,29 +147,9 @@ impl Dispatcher {
                 });
                 continue;
             };
-            let evaluation = match item.evaluation {
-                Ok(s) if s.objectives.len() != shape.n_objectives || s.constraints.len() != shape.n_constraints => {
-                    complete = false;
-                    self.refused(now, "bad-result", 1, || {
-                        format!(
-                            "worker {sender}: {} objectives and {} constraints, the problem has {} and {}",
-                            s.objectives.len(),
-                            s.constraints.len(),
-                            shape.n_objectives,
-                            shape.n_constraints
-                        )
-                    });
-                    continue;
-                }
-                Ok(s) if !s.objectives.iter().chain(&s.constraints).all(|v| v.is_finite()) => {
-                    complete = false;
-                    self.refused(now, "bad-result", 1, || {
-                        format!("worker {sender}: a non-finite objective or constraint")
-                    });
-                    continue;
-                }
-                Ok(s) => Ok(s),
-                Err(reason) => Err(protocol::bounded_reason(reason)),
+            let Some(evaluation) = self.checked_result(now, sender, item.evaluation) else {
+                complete = false;
+                continue;
             };
             if returned[p] {
                 self.counters.duplicates += 1;
@@ -188,39 +178,71 @@ impl Dispatcher {
         }
         complete &= returned.iter().all(|r| *r);
         if was_active {
-            if let Some(w) = self.workers.get_mut(sender) {
-                if complete && on_time {
-                    w.probation = false;
-                    let per_candidate = now.saturating_sub(issued).as_secs_f64() / items.len().max(1) as f64;
-                    let previous =
-                        w.observed.replace(w.observed.map_or(per_candidate, |o| 0.5 * o + 0.5 * per_candidate));
-                    let first_record = !std::mem::replace(&mut w.record, true);
-                    let observed = w.observed;
-                    self.record_holders += usize::from(first_record);
-                    self.change_speed(previous, observed);
-                } else if !complete {
-                    w.probation = true;
-                }
-            }
-            // What the lease had but did not bring back goes to others at once.
-            let missing: Vec<u32> = items.iter().zip(&returned).filter(|(_, r)| !**r).map(|(i, _)| *i).collect();
-            if !missing.is_empty() {
-                let loser = self.name_digest(sender);
-                let g = self.generation.as_mut().expect("checked above");
-                for &i in &missing {
-                    g.lost_by[i as usize] = Some(loser);
-                }
-                let mut requeued = 0;
-                for &i in missing.iter().rev() {
-                    if !g.recorded[i as usize] && g.holders[i as usize] == 0 && !g.in_pending[i as usize] {
-                        requeued += 1;
-                    }
-                    g.push_pending(i, now);
-                }
-                self.counters.requeued_returned_without += requeued;
-            }
+            self.after_return(now, sender, Returned { items: &items, returned: &returned, complete, on_time, issued });
         }
         id
+    }
+
+    /// A result as the problem's shape allows it (reason strings bounded), or `None`, refused
+    /// and counted.
+    fn checked_result(&mut self, now: Now, sender: &str, evaluation: Evaluation) -> Option<Evaluation> {
+        let shape = self.shape;
+        match evaluation {
+            Ok(s) if s.objectives.len() != shape.n_objectives || s.constraints.len() != shape.n_constraints => {
+                self.refused(now, "bad-result", 1, || {
+                    format!(
+                        "worker {sender}: {} objectives and {} constraints, the problem has {} and {}",
+                        s.objectives.len(),
+                        s.constraints.len(),
+                        shape.n_objectives,
+                        shape.n_constraints
+                    )
+                });
+                None
+            }
+            Ok(s) if !s.objectives.iter().chain(&s.constraints).all(|v| v.is_finite()) => {
+                self.refused(now, "bad-result", 1, || format!("worker {sender}: a non-finite objective or constraint"));
+                None
+            }
+            Ok(s) => Some(Ok(s)),
+            Err(reason) => Some(Err(protocol::bounded_reason(reason))),
+        }
+    }
+
+    /// After an active lease came back: its worker's track record and speed (only from a complete,
+    /// on-time return) or probation (an incomplete one), and what it did not bring back re-queued.
+    fn after_return(&mut self, now: Now, sender: &str, r: Returned) {
+        if let Some(w) = self.workers.get_mut(sender) {
+            if r.complete && r.on_time {
+                w.probation = false;
+                let per_candidate = now.saturating_sub(r.issued).as_secs_f64() / r.items.len().max(1) as f64;
+                let previous = w.observed.replace(w.observed.map_or(per_candidate, |o| 0.5 * o + 0.5 * per_candidate));
+                let first_record = !std::mem::replace(&mut w.record, true);
+                let observed = w.observed;
+                self.record_holders += usize::from(first_record);
+                self.change_speed(previous, observed);
+            } else if !r.complete {
+                w.probation = true;
+            }
+        }
+        // What the lease had but did not bring back goes to others at once.
+        let missing: Vec<u32> = r.items.iter().zip(r.returned).filter(|(_, r)| !**r).map(|(i, _)| *i).collect();
+        if missing.is_empty() {
+            return;
+        }
+        let loser = self.name_digest(sender);
+        let Some(g) = self.generation.as_mut() else { return };
+        for &i in &missing {
+            g.lost_by[i as usize] = Some(loser);
+        }
+        let mut requeued = 0;
+        for &i in missing.iter().rev() {
+            if !g.recorded[i as usize] && g.holders[i as usize] == 0 && !g.in_pending[i as usize] {
+                requeued += 1;
+            }
+            g.push_pending(i, now);
+        }
+        self.counters.requeued_returned_without += requeued;
     }
 
     /// Late results of the previous generation, compared with what was recorded: a difference is
