@@ -10,7 +10,7 @@
 #  3. a worker array task with a client certificate of another CA is refused and says so.
 # Skips (with a message) only where Slurm cannot be installed (no apt-get, or not root).
 set -uo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/.." || exit 1
 # shellcheck source=deploy/test-lib.sh
 source deploy/test-lib.sh
 root=$PWD

@@ -33,8 +33,9 @@ here=${SLURM_DEPLOY_DIR:-$(dirname "$(scontrol show job "$job" | sed -n 's/^ *Co
 workers_script="$here/workers.sbatch"
 [ -r "$workers_script" ] || die "cannot find workers.sbatch beside this script ($here): set SLURM_DEPLOY_DIR"
 bin() { if [ -n "${SUSPENSION_BIN:-}" ]; then echo "$SUSPENSION_BIN/$1"; else command -v "$1"; fi; }
-coordinator=$(bin coordinator) && [ -x "$coordinator" ] || die "no coordinator binary (set SUSPENSION_BIN)"
-worker=$(bin worker) && [ -x "$worker" ] || die "no worker binary (set SUSPENSION_BIN)"
+coordinator=$(bin coordinator)
+worker=$(bin worker)
+{ [ -x "$coordinator" ] && [ -x "$worker" ]; } || die "no coordinator or worker binary (set SUSPENSION_BIN)"
 secrets=${SECRETS_DIR:?set SECRETS_DIR to what deploy/zenoh/make-secrets.sh wrote (README.md)}
 for f in local/router-mtls.json5 local/coordinator-mtls.json5 local/observer-mtls.json5 local/worker-mtls.json5; do
     [ -r "$secrets/$f" ] || die "no $secrets/$f: make the secrets with deploy/zenoh/make-secrets.sh"
@@ -46,6 +47,7 @@ endpoint="tls/${ROUTER_HOST:-$(hostname)}:$port"
 listen="tls/${ROUTER_BIND:-0.0.0.0}:$port"
 
 router_pid="" coordinator_pid="" workers_job=""
+# shellcheck disable=SC2317 # (run by the traps)
 cleanup() {
     [ -z "$workers_job" ] || scancel "$workers_job" 2> /dev/null || true
     [ -z "$coordinator_pid" ] || kill -TERM "$coordinator_pid" 2> /dev/null || true
