@@ -7,7 +7,8 @@
 #  2. `sbatch deploy/slurm/optimize.sbatch`: router, coordinator and a 2-task worker array; one
 #     array task scancelled mid-run; the coordinator job completes (exit 0) and its front equals
 #     the same-seed in-process run's;
-#  3. a worker array task with a client certificate of another CA is refused and says so.
+#  3. a worker array task with a client certificate of another CA is refused and says so;
+#  4. `scancel` of an optimisation mid-run: its coordinator writes the current front.
 # Skips (with a message) only where Slurm cannot be installed (no apt-get, or not root).
 set -uo pipefail
 cd "$(dirname "$0")/.." || exit 1
@@ -46,6 +47,7 @@ cleanup() {
 trap cleanup EXIT
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 
+cluster_start=$SECONDS
 # A one-node cluster: munged on its own socket and key, slurmctld and slurmd on free loopback ports.
 mungekey --create --keyfile="$work/munge.key" > /dev/null 2>&1
 munged --force --socket="$work/munge.sock" --key-file="$work/munge.key" --log-file="$work/munged.log" \
@@ -88,7 +90,7 @@ if ! wait_for 30 idle; then
     fail "the one-node Slurm cluster did not come up"; tail -5 "$work/slurmctld.log" "$work/slurmd.log"
     summary "slurm tests"; exit 1
 fi
-echo "Slurm $(sinfo -V) up on $host (loopback) in $SECONDS s"
+echo "Slurm $(sinfo -V) up on $host (loopback) in $((SECONDS - cluster_start)) s"
 started=$SECONDS
 
 out="$work/out" expected="$work/expected"
@@ -155,4 +157,21 @@ check "the worker submitted before the run served it" served
 stopped() { ! squeue -h -j "$(cat "$out/workers.jobid")" 2> /dev/null | grep -q .; }
 check "the run's worker array is gone when the run ends" wait_for 30 stopped
 echo "slurm run: $((SECONDS - started)) s from the first sbatch to the end"
+
+# 4. scancel of the optimisation itself, mid-run: the coordinator writes the current front.
+out2="$work/out2"
+mkdir -p "$out2"
+job2=$(SECRETS_DIR="$work/secrets" OUT_DIR="$out2" WORKERS=1 WORKER_CPUS=1 ROUTER_HOST=localhost ROUTER_BIND=127.0.0.1 \
+    ROUTER_PORT=$(free_port) sbatch --parsable --output="$out2/optimize-%j.out" deploy/slurm/optimize.sbatch \
+    --problem diagnostic --diagnostic-vars 4 --diagnostic-busy-us 2000 --pop 24 --generations 100000 --seed 5 --no-plots)
+generations() { grep -q 'gen .*workers 1' "$out2/optimize-$job2.out" 2> /dev/null; }
+wait_for 120 generations && scancel "$job2"
+ended() { case $(state "$job2") in PENDING | RUNNING | CONFIGURING | COMPLETING | "") return 1 ;; esac; }
+wait_for 60 ended
+stopped_early() { grep -q '"stopped_early": true' "$out2/front.json" 2> /dev/null && grep -q 'stopped at generation' "$out2/optimize-$job2.out"; }
+if stopped_early; then
+    pass "scancel of the optimisation mid-run: the coordinator wrote the current front ($(grep -o 'stopped at generation [0-9]*' "$out2/optimize-$job2.out"))"
+else
+    fail "scancel of the optimisation: no current front written"; tail -5 "$out2/optimize-$job2.out"
+fi
 summary "slurm tests"

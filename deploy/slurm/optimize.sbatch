@@ -51,17 +51,20 @@ router_pid="" coordinator_pid="" workers_job=""
 cleanup() {
     [ -z "$workers_job" ] || scancel "$workers_job" 2> /dev/null || true
     [ -z "$coordinator_pid" ] || kill -TERM "$coordinator_pid" 2> /dev/null || true
-    [ -z "$router_pid" ] || kill -TERM "$router_pid" 2> /dev/null || true
+    [ -z "$router_pid" ] || kill -HUP "$router_pid" 2> /dev/null || true
 }
 trap cleanup EXIT
-# scancel: SIGTERM reaches every process of this job; the coordinator writes the current front.
-trap 'log "cancelled: stopping"; [ -z "$coordinator_pid" ] || wait "$coordinator_pid"; exit 143' TERM
+# `scancel JOBID` sends SIGTERM to every process of this job: the coordinator then finishes the
+# generation under way and writes the current front (within the cluster's KillWait), so this
+# script waits for it, and the router ignores SIGTERM until then (cleanup stops it with SIGHUP).
+trap 'log "cancelled: the coordinator writes the current front, then the job ends"' TERM
 
 # The router, on this node.
 zenohd=${ZENOHD:-$(command -v zenohd || true)}
 if [ -n "$zenohd" ]; then
-    RUST_LOG=${RUST_LOG:-info,zenoh=warn} "$zenohd" -c "$secrets/local/router-mtls.json5" -l "$listen" &
+    (trap '' TERM && RUST_LOG=${RUST_LOG:-info,zenoh=warn} exec "$zenohd" -c "$secrets/local/router-mtls.json5" -l "$listen") &
 else
+    # (`coordinator router` stops on SIGTERM: a scancelled job may lose the generation under way.)
     "$coordinator" router --zenoh-config "$secrets/local/router-mtls.json5" --listen "$listen" &
 fi
 router_pid=$!
@@ -91,8 +94,12 @@ fi
 # The coordinator. Its log is this job's output; its results are in $out.
 "$coordinator" run "$@" --connect "$endpoint" --zenoh-config "$secrets/local/coordinator-mtls.json5" --out "$out" &
 coordinator_pid=$!
-wait "$coordinator_pid"
-status=$?
+# A trapped SIGTERM ends `wait` early: wait again until the coordinator is gone.
+while :; do
+    wait "$coordinator_pid"
+    status=$?
+    kill -0 "$coordinator_pid" 2> /dev/null || break
+done
 coordinator_pid=""
 log "the coordinator exited with status $status; results in $out"
 exit "$status"
