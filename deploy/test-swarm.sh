@@ -122,6 +122,8 @@ else
 fi
 healthy() { [ "$(docker inspect --format '{{.State.Health.Status}}' "$(docker ps -q --filter "label=com.docker.swarm.service.name=${stack}_router" | head -1)")" = healthy ]; }
 check "the router's health check (worker --probe as an observer, over mutual TLS) reports healthy" wait_for 30 healthy
+router_once() { [ "$(tasks router)" = 1 ]; }
+check "the router ran as one task throughout (its health check never had it replaced)" router_once
 replaced() { [ "$(running worker)" = 4 ] && [ "$(tasks worker)" -ge 5 ]; }
 check "the killed worker task was replaced: 4 running" wait_for 30 replaced
 echo "swarm run: $((SECONDS - started)) s from deploy to the coordinator's end"

@@ -29,7 +29,8 @@
 #
 # Images are local (suspension-opt/*:local, built by deploy/images/build.sh): on one node that is
 # all; on several nodes, build (or `docker save | docker load`) them on every node, since the
-# stack pulls from no registry. Certificates and keys are Docker secrets (never in an image): each
+# stack pulls from no registry (`docker stack deploy --resolve-image never ...` also skips the
+# registry lookup and its warning that the image's digest could not be recorded). Certificates and keys are Docker secrets (never in an image): each
 # service gets only its role's key, mounted for uid 10001 with mode 0400. Configuration files are
 # Docker configs made from the shipped deploy/zenoh/*.json5.
 version: "3.8"
