@@ -38,6 +38,7 @@ work=$(mktemp -d /tmp/slurm-test.XXXXXX)
 chmod 755 "$work"
 export SLURM_CONF="$work/slurm.conf"
 cleanup() {
+    [ -z "${reference:-}" ] || kill "$reference" 2> /dev/null || true
     # Only this test's cluster is reachable through SLURM_CONF: cancel what is left on it.
     scancel --user="$(id -un)" > /dev/null 2>&1 && sleep 2
     for f in slurmd slurmctld munged; do [ -s "$work/$f.pid" ] && kill "$(cat "$work/$f.pid")" 2> /dev/null; done

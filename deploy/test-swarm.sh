@@ -34,6 +34,7 @@ esac
 stack="susptest$$"
 work=$(mktemp -d)
 cleanup() {
+    [ -z "${reference:-}" ] || kill "$reference" 2> /dev/null || true
     docker service rm "${stack}_stranger" > /dev/null 2>&1 || true
     docker stack rm "$stack" > /dev/null 2>&1 || true
     # The stack's network goes once its tasks are gone; the secrets made here go with it.
