@@ -272,6 +272,12 @@ pub struct TransportConfig {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_workers: Option<usize>,
+    /// With `--connect`: wait up to this many seconds for an unreachable router (one log line
+    /// per attempt) instead of failing at once; the cluster engines' files set it, since they
+    /// start the router and the coordinator together.
+    #[arg(long, env = "COORDINATOR_WAIT_FOR_ROUTER_S", value_parser = positive_seconds)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wait_for_router_s: Option<f64>,
     /// Keys of the table this program does not know: refused when the file is read.
     #[arg(skip)]
     #[serde(flatten, skip_serializing)]
@@ -296,6 +302,7 @@ impl TransportConfig {
             lease_floor_ms: self.lease_floor_ms.or(file.lease_floor_ms),
             stall_timeout_s: self.stall_timeout_s.or(file.stall_timeout_s),
             max_workers: self.max_workers.or(file.max_workers),
+            wait_for_router_s: self.wait_for_router_s.or(file.wait_for_router_s),
             unknown: file.unknown.clone(),
         }
     }

@@ -25,7 +25,13 @@ pub fn make_evaluator(
         return Ok(Box::new(DirectEvaluator::new(problem, t.threads())));
     }
     let runtime = Arc::new(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?);
-    let session = runtime.block_on(t.bus.open())?;
+    let session = match t.wait_for_router_s.filter(|_| !t.bus.connect.is_empty()) {
+        Some(wait) => {
+            let config = t.bus.zenoh_config(worker::session::Role::ClientOrPeer)?;
+            runtime.block_on(t.bus.open_retrying(config, Some(std::time::Duration::from_secs_f64(wait))))?
+        }
+        None => runtime.block_on(t.bus.open())?,
+    };
     let run = new_run_id();
     let evaluator = ZenohEvaluator::start(
         runtime.clone(),

@@ -1,10 +1,9 @@
 //! The worker binary: joins the bus and serves evaluations until stopped.
 
 use std::process::ExitCode;
-use std::time::Duration;
 
 use clap::Parser;
-use tracing::{error, info, warn};
+use tracing::{error, info};
 
 use worker::logging::init_logging;
 use worker::session::{BusOptions, Role};
@@ -73,19 +72,15 @@ async fn main_async(args: Args) -> ExitCode {
             }
         };
     }
-    let mut backoff = Duration::from_millis(500);
-    let session = loop {
-        match args.bus.open_with(config.clone()).await {
-            Ok(s) => break s,
+    let session = tokio::select! {
+        _ = stop_signal() => return ExitCode::SUCCESS,
+        session = args.bus.open_retrying(config, None) => match session {
+            Ok(s) => s,
             Err(e) => {
-                warn!("{e:#}; retrying in {:.1} s", backoff.as_secs_f64());
-                tokio::select! {
-                    _ = stop_signal() => return ExitCode::SUCCESS,
-                    _ = tokio::time::sleep(backoff) => {}
-                }
-                backoff = (backoff * 2).min(Duration::from_secs(5));
+                error!("{e:#}");
+                return ExitCode::FAILURE;
             }
-        }
+        },
     };
     let result = serve(session.clone(), options, stop_signal()).await;
     let _ = session.close().await;

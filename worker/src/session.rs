@@ -117,6 +117,30 @@ impl BusOptions {
         }
     }
 
+    /// Opens a session, retrying an unreachable router (workers and engines may start before it)
+    /// with a backoff from 0.5 s to 5 s and one log line per attempt, until `give_up_after` (then
+    /// the last error) or for ever with `None`. A bad configuration is the caller's to refuse
+    /// first ([`Self::zenoh_config`]).
+    pub async fn open_retrying(
+        &self,
+        config: zenoh::Config,
+        give_up_after: Option<std::time::Duration>,
+    ) -> Result<zenoh::Session> {
+        let deadline = give_up_after.map(|d| std::time::Instant::now() + d);
+        let mut backoff = std::time::Duration::from_millis(500);
+        loop {
+            match self.open_with(config.clone()).await {
+                Ok(session) => return Ok(session),
+                Err(e) if deadline.is_none_or(|d| std::time::Instant::now() + backoff < d) => {
+                    tracing::warn!("waiting for the router: {e:#}; retrying in {:.1} s", backoff.as_secs_f64());
+                    tokio::time::sleep(backoff).await;
+                    backoff = (backoff * 2).min(std::time::Duration::from_secs(5));
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
     /// Opens a session with a configuration made by [`Self::zenoh_config`].
     pub async fn open_with(&self, config: zenoh::Config) -> Result<zenoh::Session> {
         self.warn_if_unauthenticated();
