@@ -13,6 +13,7 @@
 //! - [`transport`]: the evaluator the configuration asks for.
 //! - [`report`]: the result files as typed rows; the chosen designs, figures and `report.md`.
 //! - [`files`]: the one atomic way every file is written.
+//! - [`latency_proxy`]: a delaying, cuttable TCP proxy on loopback, for tests and the fleet bench.
 //! - [`plots`]: SVG and PNG charts.
 //! - [`checkpoint`]: complete run state after each generation, for `coordinator resume`.
 //! - [`config`]: the run configuration file.
@@ -50,6 +51,7 @@ pub mod evaluator;
 pub mod files;
 pub mod indicators;
 pub mod jobs;
+pub mod latency_proxy;
 pub mod optimizer;
 pub mod plots;
 pub mod progress;

@@ -38,8 +38,9 @@ fn stop_on_interrupt() -> Arc<AtomicBool> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // In the in-process mode the bus's comings and goings are noise next to the progress bar.
-    worker::logging::init_logging_at(if cli.is_local_run() { "warn" } else { "info" });
+    // In the in-process mode the bus's comings and goings are noise next to the progress bar;
+    // `--quiet` keeps only what needs attention.
+    worker::logging::init_logging_at(if cli.is_local_run() || cli.is_quiet() { "warn" } else { "info" });
     let stop = if cli.is_study() { stop_on_interrupt() } else { Arc::new(AtomicBool::new(false)) };
     match run(cli, &stop) {
         Ok(Outcome::Done) => ExitCode::SUCCESS,

@@ -30,6 +30,8 @@ enum Part {
     Bus,
     /// The bus's pure state machine, without Zenoh: cost per pull against the number of workers.
     Dispatcher,
+    /// Workers behind network latency (a delaying TCP proxy); not part of `all` (about a minute).
+    Fleet,
     All,
 }
 
@@ -144,6 +146,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     if matches!(args.part, Part::Bus | Part::All) {
         bench_bus(&args)?;
+    }
+    if args.part == Part::Fleet {
+        super::bench_fleet::bench_fleet(args.repeat.min(3))?;
     }
     Ok(())
 }

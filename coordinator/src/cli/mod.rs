@@ -1,6 +1,7 @@
 //! Command-line interface: raw arguments become validated settings here, then each command runs.
 
 mod bench;
+mod bench_fleet;
 mod router;
 pub mod run;
 pub mod simulate;
@@ -38,6 +39,15 @@ impl Cli {
         match &self.command {
             Command::Run(args) => args.is_local(),
             Command::Resume(_) => true,
+            _ => false,
+        }
+    }
+
+    /// `--quiet`: warnings and errors only.
+    pub fn is_quiet(&self) -> bool {
+        match &self.command {
+            Command::Run(args) => args.quiet,
+            Command::Resume(args) => args.quiet,
             _ => false,
         }
     }

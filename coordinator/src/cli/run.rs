@@ -82,9 +82,9 @@ pub struct RunArgs {
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     print_config: bool,
-    /// No progress output.
+    /// No progress output and no log lines but warnings and errors.
     #[arg(long)]
-    quiet: bool,
+    pub quiet: bool,
     #[command(flatten)]
     transport: TransportConfig,
     /// Diagnostic problem: variables.
@@ -213,9 +213,9 @@ pub fn run(args: RunArgs, stop: &AtomicBool) -> Result<Outcome> {
 pub struct ResumeArgs {
     /// The checkpoint directory given to `run --checkpoint`.
     dir: PathBuf,
-    /// No progress output.
+    /// No progress output and no log lines but warnings and errors.
     #[arg(long)]
-    quiet: bool,
+    pub quiet: bool,
 }
 
 pub fn resume(args: ResumeArgs, stop: &AtomicBool) -> Result<Outcome> {

@@ -3,6 +3,9 @@
 
 use super::*;
 
+/// A lease aims at this many times the worker's quickest return (about its round trip).
+const LEASE_TIME_IN_ROUND_TRIPS: f64 = 4.0;
+
 /// What came back of an active lease, for [`Dispatcher::after_return`].
 struct Returned<'a> {
     /// The lease's items, sorted.
@@ -215,7 +218,13 @@ impl Dispatcher {
         if let Some(w) = self.workers.get_mut(sender) {
             if r.complete && r.on_time {
                 w.probation = false;
-                let per_candidate = now.saturating_sub(r.issued).as_secs_f64() / r.items.len().max(1) as f64;
+                let elapsed = now.saturating_sub(r.issued).as_secs_f64();
+                let n = r.items.len().max(1) as f64;
+                let quickest = w.quickest_return.map_or(elapsed, |q| q.min(elapsed));
+                w.quickest_return = Some(quickest);
+                let compute = (elapsed - quickest).max(0.0) / n;
+                w.compute = Some(w.compute.map_or(compute, |c| 0.5 * c + 0.5 * compute));
+                let per_candidate = elapsed / n;
                 let previous = w.observed.replace(w.observed.map_or(per_candidate, |o| 0.5 * o + 0.5 * per_candidate));
                 let first_record = !std::mem::replace(&mut w.record, true);
                 let observed = w.observed;
@@ -264,14 +273,23 @@ impl Dispatcher {
     }
 
     /// How many candidates a worker gets now: enough for about `target_lease_time` of its measured
-    /// speed, within its fair share of the generation, a share of the remaining queue, and the
-    /// size limits. A worker on probation gets one.
-    pub(super) fn lease_size(&self, w: &Worker, pending: usize, n_items: usize) -> usize {
+    /// compute (and several of its round trips), within its fair share of the generation, its
+    /// share of the `remaining` work (what it already holds counted: a share of the queue alone
+    /// would count busy workers as takers, and halve each lease at a generation's end, a round
+    /// trip each), and the size limits. A worker on probation gets one.
+    pub(super) fn lease_size(&self, w: &Worker, remaining: usize, n_items: usize) -> usize {
         if w.probation {
             return 1;
         }
-        let target = self.settings.target_lease_time.as_secs_f64();
-        let by_time = match (w.observed, w.claimed) {
+        // A lease should outlast the worker's round trip, or the round trip is paid per few
+        // candidates: measured per candidate, a lease's time includes it, and sizing by that time
+        // alone shrinks leases to one candidate behind a slow link.
+        let target = self
+            .settings
+            .target_lease_time
+            .as_secs_f64()
+            .max(LEASE_TIME_IN_ROUND_TRIPS * w.quickest_return.unwrap_or(0.0));
+        let by_time = match (w.compute, w.claimed) {
             (Some(per_candidate), _) => (target / per_candidate.max(1e-9)).min(1e9) as usize,
             (None, Some(thread_seconds)) => (w.threads as f64 * target / thread_seconds).min(1e9) as usize,
             // Unmeasured: a small first lease, to measure.
@@ -281,7 +299,8 @@ impl Dispatcher {
         let by_result_bytes = self.settings.max_result_bytes
             / (8 * (self.shape.n_objectives + self.shape.n_constraints) + 24 + limits::MAX_REASON_BYTES / 8);
         let active = self.activity.len().max(1);
-        let by_tail = pending.div_ceil(active);
+        // An idle worker always gets something while something is left.
+        let by_tail = remaining.div_ceil(active).saturating_sub(w.outstanding).max(usize::from(w.outstanding == 0));
         let fair_share = n_items.div_ceil(active).saturating_sub(w.outstanding);
         by_time
             .max(1)
@@ -299,7 +318,7 @@ impl Dispatcher {
             return None;
         }
         let per_candidate = w.observed.or(self.run_speed());
-        let size = self.lease_size(w, g.pending.len(), g.items.len());
+        let size = self.lease_size(w, g.items.len() - g.n_recorded, g.items.len());
         let excluded = (self.activity.len() > 1).then(|| self.name_digest(worker));
         // Candidates that lost a worker go to workers with a track record while one is around.
         let deaths_allowed = w.record || !self.record_holder_around(now);

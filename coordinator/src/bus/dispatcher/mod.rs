@@ -135,6 +135,13 @@ struct Worker {
     outstanding: usize,
     /// Wall time per candidate measured on the coordinator's clock (issue to return), s.
     observed: Option<f64>,
+    /// The quickest whole, in-time return of a lease (issue to return), s: its round trip plus
+    /// the compute of a small lease, and so an estimate of the round trip from above.
+    quickest_return: Option<f64>,
+    /// Compute time per candidate: a lease's time beyond the quickest return, per candidate, s.
+    /// Leases are sized by it (the raw `observed` time would count the round trip as compute and
+    /// shrink leases to one candidate behind a slow link).
+    compute: Option<f64>,
     /// Its own claim, thread-seconds per candidate (clamped).
     claimed: Option<f64>,
     threads: u32,

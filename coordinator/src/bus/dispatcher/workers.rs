@@ -94,6 +94,8 @@ impl Dispatcher {
                 leases: Vec::new(),
                 outstanding: 0,
                 observed: None,
+                quickest_return: None,
+                compute: None,
                 claimed: None,
                 threads: 1,
                 last_pull: None,
