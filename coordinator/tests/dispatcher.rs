@@ -275,6 +275,33 @@ fn a_late_result_from_an_overdue_lease_is_still_taken_first_result_wins() {
 }
 
 #[test]
+fn workers_lost_together_do_not_mark_the_candidates_they_held_failed() {
+    let mut h = Harness::new(DispatchSettings::default());
+    let names: Vec<String> = (0..6).map(|i| format!("w{i}")).collect();
+    for n in &names {
+        h.appear(n);
+    }
+    h.generation(1, 60);
+    // Everyone earns a track record.
+    let leases: Vec<LeaseReply> = names.iter().map(|n| h.pull_lease(request(n, None)).expect("lease")).collect();
+    for (name, lease) in names.iter().zip(&leases) {
+        h.pull(request(name, Some(results(lease.lease, &lease.items))));
+    }
+    h.generation(2, 6);
+    // Each takes work; then five die at once (a node lost): each one's candidates pass from lease
+    // to lease among the dying before the survivor gets them.
+    for n in &names {
+        let _ = h.pull_lease(request(n, None));
+    }
+    for i in 1..names.len() {
+        h.vanish(&names[i]);
+        let _ = h.pull_lease(request(&names[(i + 1) % names.len()], None));
+    }
+    assert_eq!(h.d.counters().poisoned, 0, "a burst of deaths says nothing about a candidate");
+    assert!(h.records.iter().all(|r| r.source != Source::Poisoned));
+}
+
+#[test]
 fn a_worker_that_vanishes_loses_its_lease_to_others_and_a_killer_candidate_is_marked_failed() {
     let mut h = Harness::new(DispatchSettings::default());
     // Three workers earn a track record in a first generation: only deaths of such workers can
@@ -296,6 +323,8 @@ fn a_worker_that_vanishes_loses_its_lease_to_others_and_a_killer_candidate_is_ma
             assert_eq!(lease.items.len(), 1, "a candidate that lost a worker goes out alone");
         }
         h.vanish(&name);
+        // A killer kills one worker after another; deaths closer than `death_window` count once.
+        h.advance(DispatchSettings::default().death_window);
     }
     assert_eq!(h.d.counters().poisoned, 1);
     let failed: Vec<&Recorded> = h.records.iter().filter(|r| r.source == Source::Poisoned).collect();

@@ -37,6 +37,7 @@ impl Dispatcher {
             queued_at: vec![now; n],
             deaths: vec![0; n],
             record_deaths: vec![0; n],
+            last_death: vec![None; n],
             lost_by: vec![None; n],
             pending: (0..n as u32).collect(),
             n_recorded: 0,
@@ -67,7 +68,7 @@ impl Dispatcher {
     /// Puts candidates that nobody holds any more back at the front of the queue; with a worker
     /// death, counts it against each, and marks failed those that reached `max_attempts`.
     pub(super) fn requeue(&mut self, now: Now, items: &[u32], why: Loss) {
-        let max_attempts = self.settings.max_attempts;
+        let (max_attempts, death_window) = (self.settings.max_attempts, self.settings.death_window);
         let Some(g) = self.generation.as_mut() else { return };
         let mut requeued = 0;
         let mut poisoned = Vec::new();
@@ -77,7 +78,10 @@ impl Dispatcher {
                 continue;
             }
             if let Loss::WorkerLost { record } = why {
-                g.deaths[k] += 1;
+                if g.last_death[k].is_none_or(|t| now.saturating_sub(t) >= death_window) {
+                    g.deaths[k] += 1;
+                    g.last_death[k] = Some(now);
+                }
                 g.record_deaths[k] += u32::from(record);
                 // Fresh names that vanish on purpose cannot get a candidate marked failed: one of
                 // its deaths at least must be of a worker with a track record.

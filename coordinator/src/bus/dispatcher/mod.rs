@@ -99,6 +99,8 @@ struct Generation {
     /// track record.
     deaths: Vec<u32>,
     record_deaths: Vec<u32>,
+    /// When each candidate's last counted death was (see `death_window`).
+    last_death: Vec<Option<Now>>,
     /// When each candidate was last queued: one refused to every worker that pulled (see
     /// `take_pending`) for `hold` goes to anyone.
     queued_at: Vec<Now>,

@@ -44,6 +44,11 @@ pub struct DispatchSettings {
     pub speculate_after: Duration,
     /// Leases of a candidate that may die with their worker before it is marked failed.
     pub max_attempts: u32,
+    /// Deaths of one candidate's leases closer together than this count once: a burst of workers
+    /// lost together (a node, a mass kill) hands the candidate from one dead worker's held pull to
+    /// the next, which says nothing about the candidate; one that kills each worker it reaches
+    /// still reaches `max_attempts` after a few windows.
+    pub death_window: Duration,
     /// How long a worker that vanished while the router was away may take to come back before its
     /// leases count as lost with it.
     pub mass_loss_grace: Duration,
@@ -82,6 +87,7 @@ impl Default for DispatchSettings {
             hold: Duration::from_secs(1),
             speculate_after: Duration::from_millis(500),
             max_attempts: 3,
+            death_window: Duration::from_secs(1),
             mass_loss_grace: Duration::from_secs(10),
             max_lease_bytes: 48 * 1024,
             max_result_bytes: 96 * 1024,

@@ -1,0 +1,177 @@
+//! The fleet for real: the suspension problem through worker processes behind zenohd 1.10.2, a
+//! worker cut off behind a latency proxy, and many workers coming and going. Each run's front is
+//! compared with the `--direct` run of the same seed, bit for bit.
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use coordinator::latency_proxy::LatencyProxy;
+use end_to_end::*;
+
+const LONG: Duration = Duration::from_secs(180);
+
+/// A long-lived worker (a study's jobs are runs one after another); killed when dropped.
+fn worker(endpoint: &str, dir: &std::path::Path, name: &str) -> Proc {
+    Proc::spawn("worker", &["--connect", endpoint, "--threads", "1", "--name", name], dir, name)
+}
+
+fn coordinator(endpoint: &str, args: &[&str], out: &std::path::Path, dir: &std::path::Path) -> Proc {
+    let mut all = vec!["run", "--connect", endpoint, "--out", out.to_str().unwrap()];
+    all.extend(args);
+    Proc::spawn("coordinator", &all, dir, "coordinator")
+}
+
+/// The front of every job of a study (one directory per kind, and per robust run), by name.
+fn job_fronts(out: &std::path::Path) -> Vec<(String, String)> {
+    // A one-job study writes into `out` itself.
+    if out.join("front.csv").exists() {
+        return vec![(String::new(), front_csv(out))];
+    }
+    let mut jobs: Vec<(String, String)> = std::fs::read_dir(out)
+        .expect("a study's output")
+        .flatten()
+        .filter(|e| e.path().join("front.csv").exists())
+        .map(|e| (e.file_name().to_string_lossy().into_owned(), front_csv(&e.path())))
+        .collect();
+    jobs.sort();
+    assert!(!jobs.is_empty(), "no job directories in {}", out.display());
+    jobs
+}
+
+/// The same study run with `--direct` into `out`: its job fronts.
+fn direct_job_fronts(args: &[&str], out: &std::path::Path) -> Vec<(String, String)> {
+    let mut all = vec!["run", "--direct", "--quiet", "--out", out.to_str().unwrap()];
+    all.extend(args);
+    assert!(Command::new(binary("coordinator")).args(&all).status().expect("runs").success(), "direct run failed");
+    job_fronts(out)
+}
+
+#[test]
+fn suspension_problems_through_worker_processes_behind_zenohd_give_the_direct_fronts() {
+    let cases: [(&str, &[&str]); 3] = [
+        ("passive", &["--suspension", "passive", "--pop", "32", "--generations", "8", "--seed", "5"]),
+        ("semi-active", &["--suspension", "semi-active", "--pop", "32", "--generations", "8", "--seed", "6"]),
+        (
+            "robust",
+            &[
+                "--suspension",
+                "passive",
+                "--robust",
+                "worst",
+                "--robust-roads",
+                "R2",
+                "--pop",
+                "24",
+                "--generations",
+                "6",
+            ],
+        ),
+    ];
+    for (name, args) in cases {
+        let dir = scratch(&format!("fleet-{name}"));
+        let ep = endpoint(free_port());
+        let _zenohd = zenohd(&ep, None, &dir, "zenohd");
+        let workers: Vec<Proc> = (0..3).map(|i| worker(&ep, &dir, &format!("w{i}"))).collect();
+        let mut coord = coordinator(&ep, args, &dir.join("bus"), &dir);
+        workers[2].wait_for_log("first lease", LONG);
+        workers[2].signal("KILL");
+        assert_eq!(coord.wait(LONG), Some(0), "{name}: {}", coord.log_text());
+        assert_eq!(job_fronts(&dir.join("bus")), direct_job_fronts(args, &dir.join("direct")), "{name}");
+    }
+}
+
+#[test]
+fn a_worker_cut_off_longer_than_its_lease_deadline_loses_nothing() {
+    let dir = scratch("fleet-cut");
+    let port = free_port();
+    let _router = router(port, &dir, "router");
+    let proxy = LatencyProxy::start(([127, 0, 0, 1], port).into(), Duration::from_millis(2)).expect("proxy");
+    let behind = worker(&proxy.endpoint(), &dir, "behind-proxy");
+    let _direct_worker = worker(&endpoint(port), &dir, "direct");
+    let args = [
+        "--problem",
+        "diagnostic",
+        "--diagnostic-busy-us",
+        "20000",
+        "--pop",
+        "24",
+        "--generations",
+        "6",
+        "--seed",
+        "9",
+    ];
+    let mut coord = coordinator(&endpoint(port), &args, &dir.join("bus"), &dir);
+    behind.wait_for_log("first lease", LONG);
+    // Longer than the shortest lease deadline (2 s): its lease is lost and re-queued.
+    proxy.cut();
+    std::thread::sleep(Duration::from_secs(5));
+    proxy.restore();
+    assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
+    assert_eq!(front_csv(&dir.join("bus")), direct_front(&args, &dir.join("direct")));
+    let transport = &front_json(&dir.join("bus"))["transport"];
+    assert_eq!(transport["results"].as_u64(), Some(24 * 6), "every candidate recorded once: {transport}");
+}
+
+#[test]
+fn thirty_two_workers_with_churn_give_the_direct_front_in_bounded_memory_and_a_quiet_log() {
+    let dir = scratch("fleet-churn");
+    let ep = endpoint(free_port());
+    let _zenohd = zenohd(&ep, None, &dir, "zenohd");
+    let mut workers: Vec<Proc> = (0..32).map(|i| worker(&ep, &dir, &format!("w{i}"))).collect();
+    let args = ["--suspension", "passive", "--pop", "200", "--generations", "40", "--seed", "4"];
+    let out = dir.join("bus");
+    let log = dir.join("coordinator.log");
+    // Spawned without RUST_LOG: what a user sees with --quiet.
+    let mut coord = Command::new(binary("coordinator"))
+        .args(["run", "--quiet", "--connect", &ep, "--out", out.to_str().unwrap()])
+        .args(args)
+        .env_remove("RUST_LOG")
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).expect("log"))
+        .spawn()
+        .expect("coordinator starts");
+    let pid = coord.id();
+    workers[0].wait_for_log("first lease", LONG);
+    for w in workers.iter().take(8) {
+        w.signal("KILL");
+    }
+    workers.extend((32..40).map(|i| worker(&ep, &dir, &format!("w{i}"))));
+    // Peak memory, sampled until the run ends.
+    let mut peak_kb = 0u64;
+    let deadline = std::time::Instant::now() + LONG;
+    let status = loop {
+        if let Ok(text) = std::fs::read_to_string(format!("/proc/{pid}/status"))
+            && let Some(kb) = text
+                .lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<u64>().ok()))
+        {
+            peak_kb = peak_kb.max(kb);
+        }
+        if let Some(status) = coord.try_wait().expect("wait") {
+            break status;
+        }
+        assert!(std::time::Instant::now() < deadline, "the run did not end");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let stderr = std::fs::read_to_string(&log).expect("log");
+    assert!(status.success(), "{stderr}");
+    let stdout = {
+        use std::io::Read;
+        let mut s = String::new();
+        coord.stdout.take().expect("stdout").read_to_string(&mut s).expect("stdout");
+        s
+    };
+    assert!(peak_kb < 64 * 1024, "coordinator peak RSS {} MB", peak_kb / 1024);
+    assert_eq!(stdout, "", "--quiet prints nothing on stdout");
+    // Warnings aside (deaths are worth one), nothing; and never a line per worker.
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert!(lines.iter().all(|l| l.contains("WARN") || l.contains("ERROR")), "--quiet printed:\n{stderr}");
+    assert!(lines.len() < 16, "{} log lines for 40 workers:\n{stderr}", lines.len());
+    assert_eq!(job_fronts(&out), direct_job_fronts(&args, &dir.join("direct")));
+    let transport = &front_json(&out)["transport"];
+    assert!(transport["requeued_lost_worker"].as_u64().unwrap_or(0) > 0, "a kill landed mid-run: {transport}");
+    assert_eq!(transport["poisoned"].as_u64(), Some(0), "workers killed together fail no candidate: {transport}");
+    assert_eq!(transport["results"].as_u64(), Some(200 * 40), "{transport}");
+    eprintln!("coordinator peak RSS {} kB, {} log lines, transport {transport}", peak_kb, lines.len());
+}
