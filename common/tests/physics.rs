@@ -328,3 +328,26 @@ fn an_unstable_design_reports_nan_not_a_plausible_peak() {
     let r = run(&prep, SuspensionKind::Passive, &d);
     assert!(r.peaks.iter().all(|p| p.is_nan()), "{:?}", r.peaks);
 }
+
+#[test]
+fn skipping_the_quiet_lead_in_changes_no_result() {
+    // A start of -0.0 is not exactly rest to the kernel, so it steps the whole lead-in: the same
+    // numbers either way (Response compares -0.0 and 0.0 as equal, as the metrics read them).
+    let not_quite_rest = [-0.0; N_STATE];
+    for road in [RoadProfile::default_double_bump(), RoadProfile::preset("R4").unwrap()] {
+        let prep = prepared(road, 2.0, 1e-3, Integrator::Rk4).with_comfort(true);
+        assert!(prep.quiet_lead_in_steps() > 400, "R1 and R4 stay flat for 0.5 s");
+        for kind in SuspensionKind::ALL {
+            let skipped = run(&prep, kind, &mid_with_gains());
+            let (stepped, trace) = simulate_traced(&prep, kind, &mid_with_gains(), &not_quite_rest);
+            assert_eq!(skipped, stepped, "{kind}");
+            assert!(skipped.peaks[channel::SEAT_ACC] > 0.1);
+            let (from_rest, rest_trace) = simulate_traced(&prep, kind, &mid_with_gains(), &[0.0; N_STATE]);
+            assert_eq!(from_rest, stepped, "{kind}");
+            assert_eq!(rest_trace.t_s, trace.t_s);
+            assert!(rest_trace.channels[..prep.quiet_lead_in_steps()].iter().flatten().all(|&v| v == 0.0));
+        }
+    }
+    let rough = prepared(RoadProfile::iso8608("iso8608:C", 3).unwrap().unwrap(), 1.0, 1e-3, Integrator::Rk4);
+    assert_eq!(rough.quiet_lead_in_steps(), 0, "a random road rises from its first sample on");
+}

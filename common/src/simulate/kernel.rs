@@ -240,7 +240,14 @@ fn rk4_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     let mut peaks = [V::ZERO; N_CHANNELS];
     let mut comfort = ComfortLanes::new(h);
     let road = &prep.road_half_steps;
-    for k in 0..prep.n_steps {
+    // From exact rest on a road still flat the car stays exactly at rest, every output exactly
+    // zero (peaks, filter and sums unchanged): those steps are skipped, bit for bit.
+    let at_rest = flat(x0).iter().all(|s| s.to_bits() == 0);
+    let first = if at_rest { prep.quiet_lead_in_steps() } else { 0 };
+    for k in 0..first {
+        rec.record(k, &x, &out);
+    }
+    for k in first..prep.n_steps {
         rhs::<LAW, true>(kc, d, &x, &road[2 * k], &mut k1, &mut out);
         update_peaks(&mut peaks, &out);
         if COMFORT {

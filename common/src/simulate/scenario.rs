@@ -131,6 +131,15 @@ impl PreparedScenario {
     pub fn road_at_step(&self, k: usize) -> [f64; N_CORNERS] {
         self.road_half_steps[2 * k]
     }
+
+    /// The number of leading steps whose road input is exactly zero at every point a step reads
+    /// (t_k, t_k + dt/2, t_k + dt). A car at rest stays exactly at rest over them, with every output
+    /// exactly zero, so a simulation from rest may start at this step instead of 0.
+    pub fn quiet_lead_in_steps(&self) -> usize {
+        let first_live = self.road_half_steps.iter().position(|u| u.iter().any(|&h| h != 0.0));
+        // Step k reads half-steps 2k..=2k+2; it is quiet while 2k + 2 < first_live.
+        first_live.map_or(self.n_steps, |i| (i.saturating_sub(1) / 2).min(self.n_steps))
+    }
 }
 
 /// A scenario that cannot be simulated.
