@@ -389,6 +389,16 @@ impl RunConfig {
         if let Some(key) = config.transport.unknown.keys().next() {
             bail!("config file {}: unknown key `{key}` in [transport]", path.display());
         }
+        // The same bounds as the flags' (a file's value reaches `Duration`, which panics on them).
+        for (key, value) in [
+            ("stall_timeout_s", config.transport.stall_timeout_s),
+            ("wait_for_router_s", config.transport.wait_for_router_s),
+        ] {
+            if let Some(v) = value {
+                positive_seconds(&v.to_string())
+                    .map_err(|e| anyhow::anyhow!("config file {}: [transport] {key}: {e}", path.display()))?;
+            }
+        }
         config.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         Ok(config)
     }

@@ -111,8 +111,13 @@ fn accept_loop(listener: TcpListener, upstream: SocketAddr, shape: Arc<Shape>) {
         let _ = (client.set_nodelay(true), server.set_nodelay(true));
         if let (Ok(c), Ok(s)) = (client.try_clone(), server.try_clone()) {
             let mut open = shape.open.lock().unwrap_or_else(|e| e.into_inner());
-            open.retain(|socket| socket.peer_addr().is_ok());
+            open.retain(|socket| socket.take_error().is_ok() && socket.peer_addr().is_ok());
             open.extend([c, s]);
+        }
+        // A cut (or stop) that came while this connection was being made: it must not survive it.
+        if shape.cut.load(Ordering::SeqCst) || shape.stopped.load(Ordering::SeqCst) {
+            let _ = (client.shutdown(Shutdown::Both), server.shutdown(Shutdown::Both));
+            continue;
         }
         for (from, to) in [(&client, &server), (&server, &client)] {
             if let (Ok(from), Ok(to)) = (from.try_clone(), to.try_clone()) {
@@ -124,7 +129,8 @@ fn accept_loop(listener: TcpListener, upstream: SocketAddr, shape: Arc<Shape>) {
 
 /// One direction: a reader stamping chunks with their delivery time, a writer honouring it.
 fn forward(mut from: TcpStream, mut to: TcpStream, shape: Arc<Shape>) {
-    let (send, receive) = mpsc::channel::<(Instant, Vec<u8>)>();
+    // Bounded: a slow reader holds the writer back, as TCP's window would.
+    let (send, receive) = mpsc::sync_channel::<(Instant, Vec<u8>)>(256);
     let s = shape.clone();
     std::thread::spawn(move || {
         let mut buffer = vec![0u8; 64 * 1024];
@@ -204,7 +210,15 @@ mod tests {
         // Two one-way delays at least; an idle loopback does the rest in well under a second.
         assert!(rtt >= Duration::from_millis(60), "round trip {rtt:?}");
         proxy.set_delay(Duration::ZERO);
+        // A connection open before the cut is cut too.
+        let mut open = TcpStream::connect(proxy.address()).expect("connect");
+        open.set_read_timeout(Some(Duration::from_secs(5))).expect("timeout");
+        open.write_all(b"ping").expect("write");
+        let mut reply = [0u8; 4];
+        open.read_exact(&mut reply).expect("a reply before the cut");
         proxy.cut();
+        let _ = open.write_all(b"ping");
+        assert!(open.read_exact(&mut reply).is_err(), "a connection open before the cut must be cut");
         let mut s = TcpStream::connect(proxy.address()).expect("the listener still accepts");
         s.set_read_timeout(Some(Duration::from_secs(5))).expect("timeout");
         let _ = s.write_all(b"ping");

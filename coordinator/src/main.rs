@@ -17,13 +17,18 @@ fn stop_on_interrupt() -> Arc<AtomicBool> {
     std::thread::spawn(move || {
         let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
         rt.block_on(async {
-            let Ok(mut term) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) else {
-                return;
-            };
+            // Without a SIGTERM handler (it could not be installed), Ctrl-C still works.
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
             loop {
+                let terminated = async {
+                    match term.as_mut() {
+                        Some(t) => drop(t.recv().await),
+                        None => std::future::pending::<()>().await,
+                    }
+                };
                 tokio::select! {
                     r = tokio::signal::ctrl_c() => if r.is_err() { return },
-                    _ = term.recv() => {}
+                    _ = terminated => {}
                 }
                 if f.swap(true, Ordering::SeqCst) {
                     eprintln!("second interrupt: exiting without writing results");

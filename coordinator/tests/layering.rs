@@ -45,7 +45,7 @@ fn code_lines_with<'a>(text: &'a str, needles: &[&str]) -> Vec<&'a str> {
 fn assert_none(dir: &str, except: &[&str], needles: &[&str], rule: &str) {
     let mut broken = Vec::new();
     for (path, text) in sources(dir) {
-        if except.iter().any(|e| path.ends_with(e) || path.contains(&format!("/{e}/"))) {
+        if except.iter().any(|e| path.ends_with(&format!("/{e}")) || path.contains(&format!("/{e}/"))) {
             continue;
         }
         for line in code_lines_with(&text, needles) {

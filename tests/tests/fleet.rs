@@ -2,7 +2,7 @@
 //! worker cut off behind a latency proxy, and many workers coming and going. Each run's front is
 //! compared with the `--direct` run of the same seed, bit for bit.
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use coordinator::latency_proxy::LatencyProxy;
@@ -110,6 +110,9 @@ fn a_worker_cut_off_longer_than_its_lease_deadline_loses_nothing() {
     assert_eq!(front_csv(&dir.join("bus")), direct_front(&args, &dir.join("direct")));
     let transport = &front_json(&dir.join("bus"))["transport"];
     assert_eq!(transport["results"].as_u64(), Some(24 * 6), "every candidate recorded once: {transport}");
+    let retaken =
+        ["requeued_deadline", "requeued_lost_worker"].iter().map(|k| transport[k].as_u64().unwrap_or(0)).sum::<u64>();
+    assert!(retaken > 0, "the cut-off worker's lease was retaken: {transport}");
 }
 
 #[test]
@@ -126,7 +129,7 @@ fn thirty_two_workers_with_churn_give_the_direct_front_in_bounded_memory_and_a_q
         .args(["run", "--quiet", "--connect", &ep, "--out", out.to_str().unwrap()])
         .args(args)
         .env_remove("RUST_LOG")
-        .stdout(Stdio::piped())
+        .stdout(std::fs::File::create(dir.join("coordinator.stdout")).expect("stdout file"))
         .stderr(std::fs::File::create(&log).expect("log"))
         .spawn()
         .expect("coordinator starts");
@@ -156,12 +159,8 @@ fn thirty_two_workers_with_churn_give_the_direct_front_in_bounded_memory_and_a_q
     };
     let stderr = std::fs::read_to_string(&log).expect("log");
     assert!(status.success(), "{stderr}");
-    let stdout = {
-        use std::io::Read;
-        let mut s = String::new();
-        coord.stdout.take().expect("stdout").read_to_string(&mut s).expect("stdout");
-        s
-    };
+    let stdout = std::fs::read_to_string(dir.join("coordinator.stdout")).expect("stdout");
+    assert!(peak_kb > 0, "the coordinator's memory was sampled");
     assert!(peak_kb < 64 * 1024, "coordinator peak RSS {} MB", peak_kb / 1024);
     assert_eq!(stdout, "", "--quiet prints nothing on stdout");
     // Warnings aside (deaths are worth one), nothing; and never a line per worker.

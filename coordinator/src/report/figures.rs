@@ -27,6 +27,9 @@ fn axis_label(name: &str) -> String {
 /// normalises its objectives by its own first generation, so curves of different kinds are not
 /// on one scale and are not drawn on one axis (`report.md` compares the final fronts on one).
 pub(super) fn write_hypervolume(out: &Path, series: &[Series]) -> Result<()> {
+    if series.is_empty() {
+        return Ok(());
+    }
     let titles: Vec<String> = series.iter().map(|s| format!("Hypervolume, {}", s.label)).collect();
     let charts: Vec<Chart> = series
         .iter()

@@ -3,7 +3,8 @@
 
 use super::*;
 
-/// A lease aims at this many times the worker's quickest return (about its round trip).
+/// A lease aims at this many times the worker's quickest return (its round trip plus a small
+/// lease's compute).
 const LEASE_TIME_IN_ROUND_TRIPS: f64 = 4.0;
 
 /// What came back of an active lease, for [`Dispatcher::after_return`].
@@ -220,10 +221,18 @@ impl Dispatcher {
                 w.probation = false;
                 let elapsed = now.saturating_sub(r.issued).as_secs_f64();
                 let n = r.items.len().max(1) as f64;
-                let quickest = w.quickest_return.map_or(elapsed, |q| q.min(elapsed));
-                w.quickest_return = Some(quickest);
-                let compute = (elapsed - quickest).max(0.0) / n;
-                w.compute = Some(w.compute.map_or(compute, |c| 0.5 * c + 0.5 * compute));
+                // A return slower than the quickest one tells the compute beyond it; the first
+                // return counts wholly (round trip included: small leases until measured), and one
+                // that sets a new quickest tells nothing about compute.
+                match w.quickest_return {
+                    Some(q) if elapsed > q => {
+                        let compute = (elapsed - q) / n;
+                        w.compute = Some(w.compute.map_or(compute, |c| 0.5 * c + 0.5 * compute));
+                    }
+                    Some(_) => {}
+                    None => w.compute = Some(elapsed / n),
+                }
+                w.quickest_return = Some(w.quickest_return.map_or(elapsed, |q| q.min(elapsed)));
                 let per_candidate = elapsed / n;
                 let previous = w.observed.replace(w.observed.map_or(per_candidate, |o| 0.5 * o + 0.5 * per_candidate));
                 let first_record = !std::mem::replace(&mut w.record, true);
