@@ -69,7 +69,7 @@ router="${COMPOSE_PROJECT_NAME}_router_1"
 # 1. The shipped docker-compose.yml: a killed and a cut-off worker, the port on loopback only.
 export COORDINATOR_ARGS="run $problem --connect tcp/router:7447 --lease-floor-ms 1500 --out /out"
 compose up -d --scale worker=3 > /dev/null 2>&1
-joined() { docker logs "$coordinator" 2>&1 | grep -q 'workers: 3 connected'; }
+joined() { docker logs "$coordinator" 2>&1 | grep 'workers: 3 connected' > /dev/null; }
 if wait_for 120 joined; then
     docker kill "${COMPOSE_PROJECT_NAME}_worker_1" > /dev/null
     docker network disconnect "${COMPOSE_PROJECT_NAME}_default" "${COMPOSE_PROJECT_NAME}_worker_2"
@@ -115,7 +115,7 @@ if [ "$status" = 0 ] && same_front "$out" $small; then
 else
     fail "secure compose: coordinator exited with $status or the front differs"; secure logs --tail 20
 fi
-refused() { ! docker logs "$1" 2>&1 | grep -q 'serving run' && docker logs "$1" 2>&1 | grep -q 'cannot reach a Zenoh router'; }
+refused() { ! docker logs "$1" 2>&1 | grep 'serving run' > /dev/null && docker logs "$1" 2>&1 | grep 'cannot reach a Zenoh router' > /dev/null; }
 if refused "$net-nocert" && refused "$net-stranger"; then
     pass "secure compose: a worker without a certificate and one of another CA are refused"
 else
@@ -142,7 +142,7 @@ docker run -d --name "$net-good" --network "$net" $(as worker) suspension-opt/wo
 docker run --name "$net-coordinator" --network "$net" $(as coordinator) -v "$work/out3:/out" suspension-opt/coordinator:local \
     run $small --connect "tcp/$net-router:7447" --zenoh-config /etc/zenoh/client.json5 --quiet --out /out
 status=$(docker wait "$net-coordinator")
-if [ "$status" = 0 ] && same_front "$work/out3" $small && refused "$net-bad" && docker logs "$net-good" 2>&1 | grep -q 'serving run'; then
+if [ "$status" = 0 ] && same_front "$work/out3" $small && refused "$net-bad" && docker logs "$net-good" 2>&1 | grep 'serving run' > /dev/null; then
     pass "usrpwd roles: a wrong password refused, the run unaffected"
 else
     fail "usrpwd roles: coordinator $status, or the front differs, or the wrong password got in"; docker logs --tail 5 "$net-bad"

@@ -86,7 +86,7 @@ PartitionName=test Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 CONF
 slurmctld -f "$SLURM_CONF"
 slurmd -f "$SLURM_CONF"
-idle() { sinfo -h -o %T 2> /dev/null | grep -q idle; }
+idle() { sinfo -h -o %T 2> /dev/null | grep idle > /dev/null; }
 if ! wait_for 30 idle; then
     fail "the one-node Slurm cluster did not come up"; tail -5 "$work/slurmctld.log" "$work/slurmd.log"
     summary "slurm tests"; exit 1
@@ -155,7 +155,7 @@ else
 fi
 served() { grep -q 'serving run' "$out/early-${early}_0.out"; }
 check "the worker submitted before the run served it" served
-stopped() { ! squeue -h -j "$(cat "$out/workers.jobid")" 2> /dev/null | grep -q .; }
+stopped() { ! squeue -h -j "$(cat "$out/workers.jobid")" 2> /dev/null | grep . > /dev/null; }
 check "the run's worker array is gone when the run ends" wait_for 30 stopped
 echo "slurm run: $((SECONDS - started)) s from the first sbatch to the end"
 

@@ -69,7 +69,7 @@ logs() { docker service logs --raw "${stack}_$1" 2>&1; }
 tasks() { docker service ps --quiet "${stack}_$1" | wc -l; }
 running() { docker service ps --filter desired-state=running --format '{{.CurrentState}}' "${stack}_$1" | grep -c '^Running'; }
 waiting() {
-    logs coordinator | grep -q 'waiting for the router: cannot reach a Zenoh router at tls/router:7447' &&
+    logs coordinator | grep 'waiting for the router: cannot reach a Zenoh router at tls/router:7447' > /dev/null &&
         [ "$(logs worker | grep -c 'cannot reach a Zenoh router at tls/router:7447')" -ge 4 ]
 }
 if wait_for 90 waiting && sleep 3 && [ "$(running coordinator)" = 1 ] && [ "$(tasks coordinator)" = 1 ] && [ "$(tasks worker)" = 2 ]; then
@@ -80,7 +80,7 @@ fi
 docker service scale --detach "${stack}_router=1" > /dev/null
 
 # 2. Workers 2 -> 4 mid-run, one task killed.
-connected() { logs coordinator | grep -q "workers: $1 connected"; }
+connected() { logs coordinator | grep "workers: $1 connected" > /dev/null; }
 coordinator_container() { docker ps -aq --filter "label=com.docker.swarm.service.name=${stack}_coordinator"; }
 if wait_for 120 connected 2; then
     docker service scale --detach "${stack}_worker=4" > /dev/null
@@ -115,7 +115,7 @@ else
     fail "scaling and kill: coordinator status '$status', mid-run '$mid_run', tasks $(tasks coordinator), or the front differs"
     logs coordinator | tail -10
 fi
-refused() { logs stranger | grep -q 'cannot reach a Zenoh router at tls/router:7447 (is it up, and do the credentials' && ! logs stranger | grep -q 'serving run'; }
+refused() { logs stranger | grep 'cannot reach a Zenoh router at tls/router:7447 (is it up, and do the credentials' > /dev/null && ! logs stranger | grep 'serving run' > /dev/null; }
 if wait_for 30 refused; then
     pass "a worker with a certificate of another CA is refused and says so"
 else
