@@ -17,6 +17,8 @@ if ! docker info > /dev/null 2>&1; then
     exit 0
 fi
 set -e
+# shellcheck source=deploy/test-lib.sh
+source deploy/test-lib.sh
 deploy/images/build.sh
 export COMPOSE_PROJECT_NAME="susptest$$"
 work=$(mktemp -d)
@@ -27,7 +29,6 @@ port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); p
 export ROUTER_PUBLISH="127.0.0.1:$port"
 problem="--problem diagnostic --diagnostic-vars 4 --diagnostic-busy-us 20000 --pop 24 --generations 12 --seed 7 --no-plots"
 small="--problem bnh --pop 16 --generations 10 --seed 8 --no-plots"
-coordinator_bin="${CARGO_TARGET_DIR:-target}/release/coordinator"
 net="secure$$"
 compose() { docker-compose "$@"; }
 secure() { docker-compose -f docker-compose.yml -f docker-compose.secure.yml "$@"; }
@@ -39,27 +40,13 @@ cleanup() {
     rm -rf "$work"
 }
 trap cleanup EXIT
-passed=0 failed=0
-pass() { echo "PASS: $*"; passed=$((passed + 1)); }
-fail() { echo "FAIL: $*"; failed=$((failed + 1)); }
-wait_for() { # wait_for SECONDS COMMAND...
-    local deadline=$((SECONDS + $1))
-    shift
-    until "$@"; do
-        [ $SECONDS -lt $deadline ] || { echo "timed out: $*"; return 1; }
-        sleep 0.5
-    done
-}
-# same_front DIR ARGS...: DIR/front.csv equals the in-process run's of ARGS.
-same_front() {
-    local dir=$1 expected
+# matches_in_process DIR ARGS...: DIR/front.csv equals the same-seed in-process run's of ARGS.
+matches_in_process() {
+    local dir=$1 expected same
     shift
     expected=$(mktemp -d)
-    # shellcheck disable=SC2068
-    "$coordinator_bin" run $@ --quiet --out "$expected"
-    cmp -s "$dir/front.csv" "$expected/front.csv"
-    local same=$?
-    [ $same = 0 ] || diff "$dir/front.csv" "$expected/front.csv" | head -5
+    reference_front "$expected" "$@"
+    same_front "$dir" "$expected" && same=0 || same=1
     rm -rf "$expected"
     return $same
 }
@@ -77,8 +64,8 @@ if wait_for 120 joined; then
     docker network connect "${COMPOSE_PROJECT_NAME}_default" "${COMPOSE_PROJECT_NAME}_worker_2"
     status=$(timeout 300 docker wait "$coordinator")
     published=$(docker port "$router" 7447/tcp)
-    if [ "$status" = 0 ] && same_front "$out" $problem; then
-        pass "compose: a killed and a cut-off worker, the identical front ($(grep -o '"requeued_[a-z_]*": [0-9]*' "$out/front.json" | tr '\n' ' '))"
+    if [ "$status" = 0 ] && matches_in_process "$out" $problem; then
+        pass "compose: a killed and a cut-off worker, the identical front ($(requeued "$out"))"
     else
         fail "compose: coordinator exited with $status or the front differs"; docker logs --tail 20 "$coordinator"
     fi
@@ -110,7 +97,7 @@ docker run -d --name "$net-stranger" --network "$network" "${client[@]}" \
     -v "$other/worker.crt:/run/secrets/client.crt:ro" -v "$other/worker.key:/run/secrets/client.key:ro" \
     suspension-opt/worker:local --connect tls/router:7447 --zenoh-config /etc/zenoh/client.json5 > /dev/null
 status=$(timeout 300 docker wait "$coordinator")
-if [ "$status" = 0 ] && same_front "$out" $small; then
+if [ "$status" = 0 ] && matches_in_process "$out" $small; then
     pass "secure compose: mutual TLS and roles from the shipped files, the identical front"
 else
     fail "secure compose: coordinator exited with $status or the front differs"; secure logs --tail 20
@@ -142,11 +129,10 @@ docker run -d --name "$net-good" --network "$net" $(as worker) suspension-opt/wo
 docker run --name "$net-coordinator" --network "$net" $(as coordinator) -v "$work/out3:/out" suspension-opt/coordinator:local \
     run $small --connect "tcp/$net-router:7447" --zenoh-config /etc/zenoh/client.json5 --quiet --out /out
 status=$(docker wait "$net-coordinator")
-if [ "$status" = 0 ] && same_front "$work/out3" $small && refused "$net-bad" && docker logs "$net-good" 2>&1 | grep 'serving run' > /dev/null; then
+if [ "$status" = 0 ] && matches_in_process "$work/out3" $small && refused "$net-bad" && docker logs "$net-good" 2>&1 | grep 'serving run' > /dev/null; then
     pass "usrpwd roles: a wrong password refused, the run unaffected"
 else
     fail "usrpwd roles: coordinator $status, or the front differs, or the wrong password got in"; docker logs --tail 5 "$net-bad"
 fi
 
-echo "container tests: $passed passed, $failed failed"
-[ "$failed" = 0 ]
+summary "container tests"

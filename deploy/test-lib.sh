@@ -1,5 +1,5 @@
-# Helpers of the cluster-engine tests (deploy/test-swarm.sh, test-slurm.sh, test-k8s.sh), sourced
-# from the repository root. Each check counts once: pass/fail, and summary prints the plain
+# Helpers of the container and cluster-engine tests (deploy/test-containers.sh, test-swarm.sh,
+# test-slurm.sh, test-k8s.sh), sourced from the repository root. Each check counts once: pass/fail, and summary prints the plain
 # "N passed, N failed" line and returns non-zero on any failure.
 # shellcheck shell=bash
 
@@ -30,7 +30,7 @@ wait_for() {
 coordinator_bin="${CARGO_TARGET_DIR:-target}/release/coordinator"
 
 # reference_front DIR ARGS...: the same-seed in-process run of ARGS into DIR (the reference every
-# engine's run must reproduce bit for bit; deploy/test-containers.sh does the same).
+# engine's run must reproduce bit for bit).
 reference_front() {
     local dir=$1
     shift

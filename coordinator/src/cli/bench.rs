@@ -374,15 +374,7 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
         1e3 * d,
         1e3 * (b - d)
     );
-    let suspension = ProblemSpec::Suspension(Box::new(SuspensionSpec {
-        kind: SuspensionKind::Passive,
-        scenario: Scenario::default(),
-        design_space: Default::default(),
-        objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
-        constraints: ConstraintSpec::paper(),
-        robust: None,
-    }));
-    let (bus, direct) = measure(suspension, 2_000, 4 * args.repeat.max(3))?;
+    let (bus, direct) = measure(paper_passive(), 2_000, 4 * args.repeat.max(3))?;
     let (b, d) = (2_000.0 / median(bus), 2_000.0 / median(direct));
     println!(
         "| suspension (passive), generations of 2,000 | {b:.0} evaluations/s | {d:.0} evaluations/s | bus >= 95 % of direct: {:.1} % |",
@@ -392,4 +384,16 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
     let _ = worker.wait();
     drop(router);
     Ok(())
+}
+
+/// The paper's passive suspension problem (its road, objectives and constraints), as data.
+pub(super) fn paper_passive() -> ProblemSpec {
+    ProblemSpec::Suspension(Box::new(SuspensionSpec {
+        kind: SuspensionKind::Passive,
+        scenario: Scenario::default(),
+        design_space: Default::default(),
+        objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
+        constraints: ConstraintSpec::paper(),
+        robust: None,
+    }))
 }

@@ -9,10 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
-use common::design::SuspensionKind;
-use common::metrics::{ConstraintSpec, Metric};
-use common::problems::{Problem, ProblemSpec, SuspensionSpec};
-use common::simulate::Scenario;
+use common::problems::Problem;
 
 use crate::bus::ProblemShape;
 use crate::config::RunConfig;
@@ -55,14 +52,7 @@ pub(super) fn bench_fleet(repeat: usize) -> Result<()> {
             })
             .collect::<Result<Vec<_>>>()?,
     );
-    let spec = ProblemSpec::Suspension(Box::new(SuspensionSpec {
-        kind: SuspensionKind::Passive,
-        scenario: Scenario::default(),
-        design_space: Default::default(),
-        objectives: vec![Metric::MAX_SEAT_ACC, Metric::MAX_ROLL],
-        constraints: ConstraintSpec::paper(),
-        robust: None,
-    }));
+    let spec = super::bench::paper_passive();
     let problem: Arc<dyn Problem> = Arc::from(spec.build()?);
     let shape = ProblemShape {
         n_vars: problem.bounds().len(),
