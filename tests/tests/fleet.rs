@@ -10,6 +10,18 @@ use end_to_end::*;
 
 const LONG: Duration = Duration::from_secs(180);
 
+/// The first of `workers` to get a lease (a small run may end before every worker gets one).
+fn first_with_a_lease(workers: &[Proc]) -> usize {
+    let deadline = std::time::Instant::now() + LONG;
+    loop {
+        if let Some(i) = workers.iter().position(|w| w.log_text().contains("first lease")) {
+            return i;
+        }
+        assert!(std::time::Instant::now() < deadline, "no worker got a lease");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// A long-lived worker (a study's jobs are runs one after another); killed when dropped.
 fn worker(endpoint: &str, dir: &std::path::Path, name: &str) -> Proc {
     Proc::spawn("worker", &["--connect", endpoint, "--threads", "1", "--name", name], dir, name)
@@ -73,8 +85,7 @@ fn suspension_problems_through_worker_processes_behind_zenohd_give_the_direct_fr
         let _zenohd = zenohd(&ep, None, &dir, "zenohd");
         let workers: Vec<Proc> = (0..3).map(|i| worker(&ep, &dir, &format!("w{i}"))).collect();
         let mut coord = coordinator(&ep, args, &dir.join("bus"), &dir);
-        workers[2].wait_for_log("first lease", LONG);
-        workers[2].signal("KILL");
+        workers[first_with_a_lease(&workers)].signal("KILL");
         assert_eq!(coord.wait(LONG), Some(0), "{name}: {}", coord.log_text());
         assert_eq!(job_fronts(&dir.join("bus")), direct_job_fronts(args, &dir.join("direct")), "{name}");
     }
@@ -134,9 +145,10 @@ fn thirty_two_workers_with_churn_give_the_direct_front_in_bounded_memory_and_a_q
         .spawn()
         .expect("coordinator starts");
     let pid = coord.id();
-    workers[0].wait_for_log("first lease", LONG);
-    for w in workers.iter().take(8) {
-        w.signal("KILL");
+    // Eight killed at once, among them one known to hold work.
+    let first = first_with_a_lease(&workers);
+    for k in 0..8 {
+        workers[(first + k) % 32].signal("KILL");
     }
     workers.extend((32..40).map(|i| worker(&ep, &dir, &format!("w{i}"))));
     // Peak memory, sampled until the run ends.
