@@ -43,13 +43,23 @@ impl Proc {
         Self::spawn_path(&binary(binary_name), args, dir, name)
     }
 
+    /// As [`Proc::spawn`], with more environment variables.
+    pub fn spawn_with_env(binary_name: &str, args: &[&str], env: &[(&str, &str)], dir: &Path, name: &str) -> Proc {
+        Self::spawn_path_with_env(&binary(binary_name), args, env, dir, name)
+    }
+
     /// As [`Proc::spawn`], for any executable.
     pub fn spawn_path(program: &Path, args: &[&str], dir: &Path, name: &str) -> Proc {
+        Self::spawn_path_with_env(program, args, &[], dir, name)
+    }
+
+    fn spawn_path_with_env(program: &Path, args: &[&str], env: &[(&str, &str)], dir: &Path, name: &str) -> Proc {
         let log = dir.join(format!("{name}.log"));
         let file = std::fs::File::create(&log).expect("log file");
         let binary_name = program.display().to_string();
         let child = Command::new(program)
             .args(args)
+            .envs(env.iter().copied())
             .env("RUST_LOG", "info,zenoh=error,worker=debug")
             .stdout(Stdio::null())
             .stderr(file)

@@ -16,7 +16,7 @@ use crate::files::write_atomically;
 use crate::run::RunState;
 
 const MAGIC: u64 = 0x5355_5350_434b_5054; // "SUSPCKPT"
-const FORMAT: u32 = 1;
+const FORMAT: u32 = 2;
 
 #[derive(Serialize, Deserialize)]
 struct Stored {

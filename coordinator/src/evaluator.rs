@@ -2,6 +2,7 @@
 //! whether they are computed on this machine's threads ([`DirectEvaluator`], `--direct`) or by
 //! workers across the bus ([`crate::bus::ZenohEvaluator`]).
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 use anyhow::Result;
@@ -11,9 +12,31 @@ use common::problems::{Evaluation, Problem};
 
 use crate::optimizer::{Candidate, CandidateId};
 
-/// Evaluates candidates of one generation, reporting each result as it is known, in any order.
+/// Evaluates candidates handed out a generation at a time (several at once when the run is
+/// pipelined); results come back one at a time, in any order.
 pub trait Evaluator {
-    fn evaluate(&mut self, candidates: &[Candidate], report: &mut dyn FnMut(CandidateId, Evaluation)) -> Result<()>;
+    /// Hands out candidates of `generation` to evaluate. Results of generations before `oldest`
+    /// are no longer wanted (they survived): whatever is still out for them can be dropped.
+    fn submit(&mut self, generation: u32, candidates: &[Candidate], oldest: u32) -> Result<()>;
+
+    /// Waits for the result of a candidate handed out and not yet returned.
+    fn next_result(&mut self) -> Result<(CandidateId, Evaluation)>;
+
+    /// Evaluates candidates of one generation, reporting each result as it is known.
+    fn evaluate(&mut self, candidates: &[Candidate], report: &mut dyn FnMut(CandidateId, Evaluation)) -> Result<()> {
+        let Some(first) = candidates.first() else { return Ok(()) };
+        let generation = first.id.generation;
+        anyhow::ensure!(
+            candidates.iter().all(|c| c.id.generation == generation),
+            "candidates of several generations in one batch"
+        );
+        self.submit(generation, candidates, generation)?;
+        for _ in candidates {
+            let (id, evaluation) = self.next_result()?;
+            report(id, evaluation);
+        }
+        Ok(())
+    }
 
     /// A line saying where evaluation happens (for logs and reports).
     fn describe(&self) -> String;
@@ -43,6 +66,8 @@ pub struct DirectEvaluator {
     threads: usize,
     /// Smoothed wall time of one evaluation, s (None until measured).
     seconds_per_evaluation: Option<f64>,
+    /// Results computed and not yet taken.
+    ready: VecDeque<(CandidateId, Evaluation)>,
 }
 
 /// Below this much work per extra thread, starting the thread costs more than it saves.
@@ -52,7 +77,7 @@ impl DirectEvaluator {
     /// `threads = 0` means one per available core.
     pub fn new(problem: Arc<dyn Problem>, threads: usize) -> Self {
         let threads = if threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { threads };
-        Self { problem, threads, seconds_per_evaluation: None }
+        Self { problem, threads, seconds_per_evaluation: None, ready: VecDeque::new() }
     }
 
     /// Threads worth using for `n` evaluations, from the measured cost of earlier ones.
@@ -65,7 +90,7 @@ impl DirectEvaluator {
 }
 
 impl Evaluator for DirectEvaluator {
-    fn evaluate(&mut self, candidates: &[Candidate], report: &mut dyn FnMut(CandidateId, Evaluation)) -> Result<()> {
+    fn submit(&mut self, _generation: u32, candidates: &[Candidate], _oldest: u32) -> Result<()> {
         let start = std::time::Instant::now();
         let threads = self.threads_for(candidates.len());
         let xs: Vec<Vec<f64>> = candidates.iter().map(|c| c.x.clone()).collect();
@@ -75,10 +100,12 @@ impl Evaluator for DirectEvaluator {
             self.seconds_per_evaluation =
                 Some(self.seconds_per_evaluation.map_or(per_evaluation, |t| 0.7 * t + 0.3 * per_evaluation));
         }
-        for (c, r) in candidates.iter().zip(results) {
-            report(c.id, r);
-        }
+        self.ready.extend(candidates.iter().map(|c| c.id).zip(results));
         Ok(())
+    }
+
+    fn next_result(&mut self) -> Result<(CandidateId, Evaluation)> {
+        self.ready.pop_front().ok_or_else(|| anyhow::anyhow!("a result was awaited but no candidate is out"))
     }
 
     fn describe(&self) -> String {

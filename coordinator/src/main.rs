@@ -46,6 +46,11 @@ fn main() -> ExitCode {
     // In the in-process mode the bus's comings and goings are noise next to the progress bar;
     // `--quiet` keeps only what needs attention.
     worker::logging::init_logging_at(if cli.is_local_run() || cli.is_quiet() { "warn" } else { "info" });
+    // A kernel variant forced by the environment must exist on this CPU, or nothing runs.
+    if let Err(e) = common::simulate::cpu::check_environment() {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     let stop = if cli.is_study() { stop_on_interrupt() } else { Arc::new(AtomicBool::new(false)) };
     match run(cli, &stop) {
         Ok(Outcome::Done) => ExitCode::SUCCESS,

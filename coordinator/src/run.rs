@@ -10,7 +10,7 @@ use common::problems::Problem;
 
 use crate::evaluator::Evaluator;
 use crate::indicators::{NORMALISED_REFERENCE, hypervolume, normalise};
-use crate::optimizer::{Individual, Nsga2, Nsga2Params};
+use crate::optimizer::{Candidate, Individual, Nsga2, Nsga2Params};
 
 /// One line of `history.csv`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -71,6 +71,39 @@ impl RunState {
     }
 }
 
+/// Hands the evaluator the candidates of generations made since the last call.
+fn submit_new(optimizer: &Nsga2, evaluator: &mut dyn Evaluator, submitted: &mut u32) -> Result<()> {
+    let oldest = optimizer.generation();
+    let candidates = optimizer.ask();
+    for generation in optimizer.generations_in_flight().filter(|g| *g > *submitted).collect::<Vec<_>>() {
+        let of_generation: Vec<Candidate> =
+            candidates.iter().filter(|c| c.id.generation == generation).cloned().collect();
+        if !of_generation.is_empty() {
+            evaluator.submit(generation, &of_generation, oldest)?;
+        }
+        *submitted = generation;
+    }
+    Ok(())
+}
+
+/// The history row of a generation that just survived. Its evaluations count that generation
+/// and those before it (not the later ones a pipelined run has partly evaluated), so the history
+/// is the same whatever the order results came in.
+fn record_generation(state: &mut RunState, generation: u32, start: Instant) {
+    if state.normalisation.is_none() {
+        state.normalisation = HvNormalisation::from_population(state.optimizer.population());
+    }
+    let front: Vec<Vec<f64>> = state.optimizer.front().iter().map(|p| p.objectives.clone()).collect();
+    let row = HistoryRow {
+        generation,
+        evaluations: generation as u64 * state.optimizer.params().pop_size as u64,
+        hypervolume: state.normalisation.as_ref().map_or(0.0, |n| n.hypervolume(&front)),
+        n_feasible: state.optimizer.population().iter().filter(|p| p.is_feasible()).count(),
+        elapsed_s: state.elapsed_before_s + start.elapsed().as_secs_f64(),
+    };
+    state.history.push(row);
+}
+
 /// What a finished (or stopped) run leaves behind.
 pub struct RunOutcome {
     pub optimizer: Nsga2,
@@ -113,38 +146,28 @@ pub fn optimise_from(
 ) -> Result<RunOutcome> {
     let start = Instant::now();
     let mut stopped = false;
+    // The newest generation handed to the evaluator (none after a resume: all again).
+    let mut submitted = 0;
     while !state.optimizer.is_finished() {
-        let optimizer = &mut state.optimizer;
-        let generation = optimizer.generation();
-        let candidates = optimizer.ask();
-        let mut rejected = Vec::new();
-        evaluator.evaluate(&candidates, &mut |id, evaluation| {
-            if let Err(e) = optimizer.tell(id, evaluation) {
-                rejected.push(e);
-            }
-        })?;
-        if let Some(e) = rejected.first() {
-            anyhow::bail!("the evaluator returned a result the optimizer refused: {e}");
-        }
-        anyhow::ensure!(
-            optimizer.generation() != generation || optimizer.is_finished(),
-            "the evaluator did not return every candidate of generation {generation}"
-        );
-        if state.normalisation.is_none() {
-            state.normalisation = HvNormalisation::from_population(state.optimizer.population());
-        }
-        let front: Vec<Vec<f64>> = state.optimizer.front().iter().map(|p| p.objectives.clone()).collect();
-        let row = HistoryRow {
-            generation,
-            evaluations: state.optimizer.evaluations(),
-            hypervolume: state.normalisation.as_ref().map_or(0.0, |n| n.hypervolume(&front)),
-            n_feasible: state.optimizer.population().iter().filter(|p| p.is_feasible()).count(),
-            elapsed_s: state.elapsed_before_s + start.elapsed().as_secs_f64(),
+        // Survival runs in generation order: a later generation complete before the oldest (or
+        // one restored complete from a checkpoint) survives once the oldest has.
+        let oldest = state.optimizer.generation();
+        let survived = if state.optimizer.advance_ready() {
+            true
+        } else {
+            submit_new(&state.optimizer, evaluator, &mut submitted)?;
+            let (id, evaluation) = evaluator.next_result()?;
+            state
+                .optimizer
+                .tell(id, evaluation)
+                .map_err(|e| anyhow::anyhow!("the evaluator returned a result the optimizer refused: {e}"))?
         };
-        state.history.push(row);
-        if !after_generation(&state, &*evaluator)? && !state.optimizer.is_finished() {
-            stopped = true;
-            break;
+        if survived {
+            record_generation(&mut state, oldest, start);
+            if !after_generation(&state, &*evaluator)? && !state.optimizer.is_finished() {
+                stopped = true;
+                break;
+            }
         }
     }
     evaluator.finish();

@@ -116,7 +116,11 @@ struct World {
     actors: Vec<Actor>,
     n_items: u32,
     generations: u32,
+    /// Generations bred ahead: up to `pipeline + 1` are open at once, as in a pipelined run.
+    pipeline: u32,
+    /// The oldest open generation, and the newest handed out.
     generation: u32,
+    newest: u32,
     finished: bool,
     /// Every lease issued: who it went to and what it holds.
     issued: HashMap<LeaseId, (String, HashSet<(u32, u32)>)>,
@@ -132,14 +136,16 @@ struct World {
 }
 
 impl World {
-    fn new(n_items: u32, generations: u32, initial: &[Kind]) -> Self {
+    fn new(n_items: u32, generations: u32, pipeline: u32, initial: &[Kind]) -> Self {
         let settings = DispatchSettings { max_workers: MAX_WORKERS, ..DispatchSettings::default() };
         let mut w = World {
             h: Harness::new(settings),
             actors: vec![],
             n_items,
             generations,
+            pipeline,
             generation: 1,
+            newest: 1,
             finished: false,
             issued: HashMap::new(),
             pull_name: HashMap::new(),
@@ -413,24 +419,26 @@ impl World {
         }
     }
 
-    /// The run loop: the next generation once this one is complete, then the end.
+    /// The run loop: once the oldest open generation is complete it survives, and the next ones
+    /// are handed out (up to `pipeline` ahead of the new oldest, as `Nsga2` breeds them); then
+    /// the end.
     fn advance_run(&mut self) {
-        if self.finished {
-            return;
+        while !self.finished && (0..self.n_items).all(|i| self.recorded.contains(&(self.generation, i))) {
+            if self.generation == self.generations {
+                self.finished = true;
+                self.h.handle(Event::Finish);
+            } else {
+                self.generation += 1;
+                let last = (self.generation + self.pipeline).min(self.generations);
+                while self.newest < last {
+                    self.newest += 1;
+                    let (newest, oldest) = (self.newest, self.generation);
+                    self.h.generation_pipelined(newest, self.n_items, oldest);
+                }
+            }
+            self.learn_leases();
+            self.check();
         }
-        let complete = (0..self.n_items).all(|i| self.recorded.contains(&(self.generation, i)));
-        if !complete {
-            return;
-        }
-        if self.generation == self.generations {
-            self.finished = true;
-            self.h.handle(Event::Finish);
-        } else {
-            self.generation += 1;
-            self.h.generation(self.generation, self.n_items);
-        }
-        self.learn_leases();
-        self.check();
     }
 
     fn check(&mut self) {
@@ -450,7 +458,8 @@ impl World {
         }
         self.checked_records = self.h.records.len();
         let f = self.h.d.footprint();
-        let n = self.n_items as usize;
+        // Candidates of the open generations.
+        let n = self.n_items as usize * (self.pipeline as usize + 1);
         assert!(f.workers <= MAX_WORKERS, "{f:?}");
         assert!(f.active_leases <= 2 * n, "each candidate is in at most two active leases: {f:?}");
         assert!(f.lease_items <= 4 * n, "two active copies at most, and an overdue budget of 2n: {f:?}");
@@ -524,11 +533,12 @@ proptest! {
     #[test]
     fn any_interleaving_records_each_candidate_once_from_its_lease_and_completes(
         n_items in 3u32..40,
-        generations in 1u32..4,
+        generations in 1u32..5,
+        pipeline in prop_oneof![2 => Just(0u32), 1 => 1u32..3],
         initial in proptest::collection::vec(prop_oneof![3 => Just(Kind::Honest), 1 => Just(Kind::Hoarder), 1 => Just(Kind::Late), 1 => Just(Kind::Partial)], 1..5),
         ops in proptest::collection::vec(op(), 0..250),
     ) {
-        let mut world = World::new(n_items, generations, &initial);
+        let mut world = World::new(n_items, generations, pipeline, &initial);
         for op in &ops {
             world.apply(op);
         }

@@ -101,10 +101,15 @@ proptest! {
     }
 }
 
-/// Runs a problem to the end, telling results in the order `order` gives for each generation.
+/// Runs a problem to the end, telling results in the order `order` gives for each batch of
+/// candidates asked for (all generations in flight: several when pipelined).
 fn run_with_order(problem: &dyn Problem, params: Nsga2Params, order: impl Fn(usize, u32) -> Vec<usize>) -> Nsga2 {
     let mut opt = Nsga2::new(params, problem.bounds(), 2, problem.constraint_names().len()).unwrap();
     while !opt.is_finished() {
+        // Later generations complete before the oldest survive once it has.
+        if opt.advance_ready() {
+            continue;
+        }
         let candidates = opt.ask();
         let xs: Vec<Vec<f64>> = candidates.iter().map(|c| c.x.clone()).collect();
         let results = problem.evaluate_batch(&xs);
@@ -113,6 +118,77 @@ fn run_with_order(problem: &dyn Problem, params: Nsga2Params, order: impl Fn(usi
         }
     }
     opt
+}
+
+#[test]
+fn a_pipelined_run_is_the_same_whatever_the_order_of_results_across_generations() {
+    for pipeline in [1, 2, 4] {
+        let params = Nsga2Params { pop_size: 24, generations: 20, seed: 3, pipeline, ..Nsga2Params::default() };
+        let in_order = run_with_order(&Benchmark::Zdt1, params.clone(), |n, _| (0..n).collect());
+        // Newest generation first: later generations complete before the oldest.
+        let reversed = run_with_order(&Benchmark::Zdt1, params.clone(), |n, _| (0..n).rev().collect());
+        let shuffled =
+            run_with_order(&Benchmark::Zdt1, params.clone(), |n, g| RandomStream::new(g as u64 * 17).permutation(n));
+        assert_eq!(in_order, reversed, "pipeline {pipeline}");
+        assert_eq!(in_order, shuffled, "pipeline {pipeline}");
+        assert_eq!(in_order.evaluations(), 24 * 20, "every generation evaluated once");
+        let standard = run_with_order(&Benchmark::Zdt1, Nsga2Params { pipeline: 0, ..params }, |n, _| (0..n).collect());
+        assert_ne!(in_order.population(), standard.population(), "pipeline {pipeline} breeds from older survivors");
+    }
+}
+
+#[test]
+fn a_pipelined_run_keeps_up_to_depth_plus_one_generations_in_flight_and_breeds_them_in_order() {
+    let params = Nsga2Params { pop_size: 8, generations: 6, seed: 1, pipeline: 2, ..Nsga2Params::default() };
+    let mut opt = Nsga2::new(params, Benchmark::Zdt1.bounds(), 2, 0).unwrap();
+    let evaluate = |x: &[f64]| Benchmark::Zdt1.evaluate_batch(&[x.to_vec()]).remove(0);
+    let mut seen = Vec::new();
+    while !opt.is_finished() {
+        let flying: Vec<u32> = opt.generations_in_flight().collect();
+        seen.push(flying.clone());
+        assert!(flying.len() <= 3 && flying.windows(2).all(|w| w[1] == w[0] + 1), "{flying:?}");
+        // Results of the newest generation first, then the oldest's: survival waits for the oldest.
+        let mut candidates = opt.ask();
+        candidates.sort_by_key(|c| std::cmp::Reverse(c.id.generation));
+        for c in candidates {
+            opt.tell(c.id, evaluate(&c.x)).unwrap();
+        }
+        while opt.advance_ready() {}
+    }
+    assert_eq!(seen, vec![vec![1], vec![2, 3, 4], vec![5, 6]]);
+}
+
+#[test]
+fn a_pipelined_run_checkpointed_mid_flight_continues_to_the_same_front() {
+    let params = Nsga2Params { pop_size: 20, generations: 15, seed: 5, pipeline: 2, ..Nsga2Params::default() };
+    let uninterrupted = run_with_order(&Benchmark::Zdt2, params.clone(), |n, _| (0..n).collect());
+    let mut opt = Nsga2::new(params, Benchmark::Zdt2.bounds(), 2, 0).unwrap();
+    let mut step = 0;
+    while !opt.is_finished() {
+        if opt.advance_ready() {
+            continue;
+        }
+        let candidates = opt.ask();
+        let results = Benchmark::Zdt2.evaluate_batch(&candidates.iter().map(|c| c.x.clone()).collect::<Vec<_>>());
+        for (c, r) in candidates.iter().zip(results) {
+            opt.tell(c.id, r).unwrap();
+            step += 1;
+            // Every 37 results (mid-generation, generations partly told), through bytes and back.
+            if step % 37 == 0 {
+                let config = bincode::config::standard();
+                let bytes = bincode::serde::encode_to_vec(&opt, config).unwrap();
+                opt = bincode::serde::decode_from_slice(&bytes, config).unwrap().0;
+            }
+        }
+    }
+    assert_eq!(opt, uninterrupted);
+}
+
+#[test]
+fn a_pipeline_deeper_than_the_limit_is_refused_by_name() {
+    let params = Nsga2Params { pipeline: coordinator::optimizer::MAX_PIPELINE + 1, ..Nsga2Params::default() };
+    let e = Nsga2::new(params, Benchmark::Zdt1.bounds(), 2, 0).unwrap_err().to_string();
+    assert!(e.contains("pipeline must be 0 (standard NSGA-II) to 8, got 9"), "{e}");
 }
 
 #[test]
@@ -144,7 +220,7 @@ fn tell_refuses_unknown_duplicate_and_stale_results() {
         opt.tell(cand.id, ok.clone()).unwrap();
     }
     assert_eq!(opt.generation(), 2);
-    assert!(opt.tell(c[1].id, ok).unwrap_err().to_string().contains("not of the generation"));
+    assert!(opt.tell(c[1].id, ok).unwrap_err().to_string().contains("not of a generation being evaluated"));
 }
 
 /// A problem whose evaluations fail in every way they can: errors, NaN, infinity, wrong length.

@@ -113,6 +113,9 @@ fn bad_settings_are_refused_with_a_clear_message() {
         (vec!["--eta-c", "-1"], "eta_c must be a finite number >= 0"),
         (vec!["--problem", "zdt9"], "unknown problem `zdt9`"),
         (vec!["--suspension", "magnetic"], "unknown suspension `magnetic`"),
+        (vec!["--pipeline", "-1"], "invalid value '-1' for '--pipeline <PIPELINE>'"),
+        (vec!["--pipeline", "two"], "invalid value 'two' for '--pipeline <PIPELINE>'"),
+        (vec!["--pipeline", "9"], "9 is not in 0..=8"),
     ] {
         let mut all = vec!["run", "--out", d, "--quiet"];
         all.extend(args.iter());

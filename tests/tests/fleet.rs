@@ -60,9 +60,13 @@ fn direct_job_fronts(args: &[&str], out: &std::path::Path) -> Vec<(String, Strin
 
 #[test]
 fn suspension_problems_through_worker_processes_behind_zenohd_give_the_direct_fronts() {
-    let cases: [(&str, &[&str]); 3] = [
+    let cases: [(&str, &[&str]); 4] = [
         ("passive", &["--suspension", "passive", "--pop", "32", "--generations", "8", "--seed", "5"]),
         ("semi-active", &["--suspension", "semi-active", "--pop", "32", "--generations", "8", "--seed", "6"]),
+        (
+            "passive-pipelined",
+            &["--suspension", "passive", "--pop", "32", "--generations", "10", "--seed", "7", "--pipeline", "2"],
+        ),
         (
             "robust",
             &[
@@ -185,4 +189,41 @@ fn thirty_two_workers_with_churn_give_the_direct_front_in_bounded_memory_and_a_q
     assert_eq!(transport["poisoned"].as_u64(), Some(0), "workers killed together fail no candidate: {transport}");
     assert_eq!(transport["results"].as_u64(), Some(200 * 40), "{transport}");
     eprintln!("coordinator peak RSS {} kB, {} log lines, transport {transport}", peak_kb, lines.len());
+}
+
+#[test]
+fn workers_forced_to_different_kernel_variants_give_the_direct_front_and_a_missing_variant_is_refused() {
+    let variants: Vec<&str> = common::simulate::cpu::SimdVariant::available().into_iter().map(|v| v.name()).collect();
+    let dir = scratch("fleet-simd");
+    let ep = endpoint(free_port());
+    let _zenohd = zenohd(&ep, None, &dir, "zenohd");
+    let workers: Vec<Proc> = variants
+        .iter()
+        .map(|v| {
+            let args = ["--connect", ep.as_str(), "--threads", "1", "--name", v];
+            Proc::spawn_with_env("worker", &args, &[("SUSPENSION_SIMD", v)], &dir, v)
+        })
+        .collect();
+    let args = ["--suspension", "active", "--pop", "48", "--generations", "6", "--seed", "11"];
+    let mut coord = coordinator(&ep, &args, &dir.join("bus"), &dir);
+    assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
+    for w in &workers {
+        assert!(w.log_text().contains("first lease"), "worker {} took no part: {}", w.name, w.log_text());
+    }
+    assert_eq!(job_fronts(&dir.join("bus")), direct_job_fronts(&args, &dir.join("direct")));
+    // A variant that does not exist, or that this CPU lacks, stops a worker before it serves.
+    let missing = common::simulate::cpu::SimdVariant::ALL.into_iter().find(|v| !v.is_available());
+    for (value, expected) in [("sse9", "is not a kernel variant".to_string())]
+        .into_iter()
+        .chain(missing.map(|v| (v.name(), format!("SUSPENSION_SIMD={} asks for a vector unit", v.name()))))
+    {
+        let out = Command::new(binary("worker"))
+            .args(["--connect", ep.as_str()])
+            .env("SUSPENSION_SIMD", value)
+            .output()
+            .expect("runs");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{value}: {err}");
+        assert!(err.contains(&expected), "{value}: {err}");
+    }
 }

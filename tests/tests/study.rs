@@ -166,11 +166,12 @@ fn a_corrupt_or_missing_checkpoint_is_refused_clearly() {
     assert!(resume_error().contains("corrupt"));
     // a checkpoint of another format version (another program version) is refused by name
     let mut other_format = good.clone();
-    let at = other_format.iter().position(|&b| b == 1).expect("the format field");
-    other_format[at] = 2;
+    // (after the magic, nine bytes as a bincode varint, the format: one byte)
+    let at = 9 + other_format[9..].iter().position(|&b| b == 2).expect("the format field");
+    other_format[at] = 3;
     std::fs::write(&state, &other_format).unwrap();
     let e = resume_error();
-    assert!(e.contains("has format 2, this program reads format 1"), "{e}");
+    assert!(e.contains("has format 3, this program reads format 2"), "{e}");
     std::fs::remove_file(&state).unwrap();
     assert!(resume_error().contains("cannot read checkpoint"));
 }

@@ -1,14 +1,20 @@
-//! Serving one run: pull a lease (delivering the last one's results with the pull), check it,
-//! evaluate it on all threads, until the run is over, the coordinator is lost, or there is no work.
+//! Serving one run: pull leases (delivering the last one's results with a pull), check them,
+//! evaluate each on all threads while the next is on its way (prefetch, as deep as the round
+//! trip needs), until the run is over, the coordinator is lost, or there is no work.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+use tokio::task::JoinSet;
 
 use tracing::info;
 use zenoh::query::ConsolidationMode;
 
 use common::problems::Problem;
-use common::protocol::{self, Message, PullRequest, ResultBatch, ResultItem, WorkItem, keys, limits};
+use common::protocol::{
+    self, LeaseId, LeaseReply, Message, PullRequest, ResultBatch, ResultItem, WorkItem, keys, limits,
+};
 
 use crate::runs::{RunError, Served, coordinator_alive, other_runs, version_refusal};
 use crate::{Shutdown, Warnings, WorkerOptions, session};
@@ -75,6 +81,61 @@ pub(crate) const IDLE_BEFORE_LOOKING_ELSEWHERE: Duration = Duration::from_secs(3
 /// A coordinator's `retry_after_ms` is capped at this (a fake one could say 49 days).
 pub(crate) const LONGEST_WAIT: Duration = Duration::from_secs(2);
 
+/// How many leases a worker keeps at hand (the one it evaluates and those queued behind it):
+/// enough that the next lease arrives before the current one is done, so the worker never waits
+/// a round trip for work. Measured: the quickest pull answered with a lease (a round trip from
+/// above) and the last lease's evaluation time.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Prefetch {
+    quickest_pull: Option<f64>,
+    last_compute: Option<f64>,
+}
+
+/// Leases held at once, at most (the coordinator allows a worker four).
+pub(crate) const MAX_LEASES_AT_HAND: usize = 3;
+
+impl Prefetch {
+    pub(crate) fn pull_answered_with_lease(&mut self, seconds: f64) {
+        self.quickest_pull = Some(self.quickest_pull.map_or(seconds, |q| q.min(seconds)));
+    }
+
+    pub(crate) fn lease_evaluated(&mut self, seconds: f64) {
+        self.last_compute = Some(seconds);
+    }
+
+    /// One lease evaluating, and as many queued as its round trip takes evaluation times
+    /// (at least one, so the next pull overlaps the evaluation).
+    pub(crate) fn depth(&self) -> usize {
+        match (self.quickest_pull, self.last_compute) {
+            (Some(rtt), Some(compute)) if compute > 0.0 => {
+                // Bounded before the conversion (a tiny compute time makes the ratio huge).
+                let ahead = (rtt / compute).ceil().min(MAX_LEASES_AT_HAND as f64);
+                (1 + ahead as usize).clamp(2, MAX_LEASES_AT_HAND)
+            }
+            _ => 2,
+        }
+    }
+}
+
+/// What comes back from one pull task: its answer, or why there is none, and how long it took.
+struct PullDone {
+    sent: Instant,
+    /// The lease whose results it carried.
+    carried: Option<LeaseId>,
+    answer: Result<Result<Message, protocol::DecodeError>, RunError>,
+    warning: Option<(&'static str, String)>,
+}
+
+/// Results not yet acknowledged, oldest first (kept within a bound: an older batch dropped has
+/// had its candidates re-leased by then).
+const MAX_UNACKED: usize = 4;
+
+/// A batch of results to deliver, and whether a pull out now carries it.
+struct Unacked {
+    batch: ResultBatch,
+    carried: bool,
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) async fn serve_run(
     session: &zenoh::Session,
@@ -82,7 +143,7 @@ pub(crate) async fn serve_run(
     served: Served,
     me: &Me<'_>,
     options: &WorkerOptions,
-    mut carry: Option<ResultBatch>,
+    carry: Option<ResultBatch>,
     warnings: &mut Warnings,
     mut shutdown: Shutdown<'_>,
 ) -> Result<RunEnd, RunError> {
@@ -99,143 +160,227 @@ pub(crate) async fn serve_run(
     let mut silent_since: Option<Instant> = None;
     let mut backoff = Duration::from_millis(50);
     let (mut last_lease, mut last_check) = (Instant::now(), Instant::now());
+    let mut unacked: VecDeque<Unacked> = carry.into_iter().map(|batch| Unacked { batch, carried: false }).collect();
+    let mut queued: VecDeque<LeaseReply> = VecDeque::new();
+    let mut evaluating: Option<tokio::task::JoinHandle<(LeaseId, Vec<ResultItem>, f64)>> = None;
+    let mut pulls: JoinSet<PullDone> = JoinSet::new();
+    // No pull before this (a `Wait`, or a backoff after no answer), unless results are ready.
+    let mut quiet_until = Instant::now();
+    let mut results_ready = !unacked.is_empty();
+    let mut prefetch = Prefetch::default();
     loop {
-        let request = PullRequest {
-            worker: wid.to_string(),
-            key: me.key,
-            threads: threads as u32,
-            problem_digest: digest,
-            seconds_per_candidate,
-            results: carry.clone(),
-        };
-        let message = tokio::select! {
-            _ = shutdown.as_mut() => return Ok(RunEnd::Shutdown),
-            message = pull(session, run, request, options.pull_timeout, warnings) => message?,
-        };
-        let message = match message {
-            Ok(m) => {
-                silent_since = None;
-                backoff = Duration::from_millis(50);
-                m
-            }
-            Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(got)),
-            Err(_) => {
-                // No answer: the coordinator is gone, restarting, or the router is. Keep the results
-                // and ask again, unless the coordinator's token stays gone.
-                let since = *silent_since.get_or_insert_with(Instant::now);
-                if since.elapsed() > Duration::from_secs(3) && !coordinator_alive(session, run).await {
-                    return Ok(RunEnd::Lost(carry));
-                }
-                tokio::select! {
-                    _ = shutdown.as_mut() => return Ok(RunEnd::Shutdown),
-                    _ = tokio::time::sleep(backoff) => {}
-                }
-                backoff = (backoff * 2).min(Duration::from_secs(1));
-                continue;
-            }
-        };
-        let acked = match &message {
-            Message::Lease(l) => l.acked,
-            Message::Wait(w) => w.acked,
-            Message::Done(d) => d.acked,
-            _ => unreachable!("only these pass the filter above"),
-        };
-        if acked.is_some() && acked == carry.as_ref().map(|c| c.lease) {
-            carry = None;
-        }
-        match message {
-            Message::Lease(lease) => {
-                last_lease = Instant::now();
-                check_lease(&lease.items, &bounds)
-                    .map_err(|e| RunError::Refused(format!("the coordinator sent a lease out of bounds: {e}")))?;
-                let n = lease.items.len();
-                if n_leases == 0 {
-                    info!(run = %run, candidates = n, "first lease");
-                }
-                tracing::debug!(run = %run, lease = %lease.lease, candidates = n, "lease received");
-                n_leases += 1;
-                n_evaluated += n as u64;
+        if evaluating.is_none()
+            && let Some(lease) = queued.pop_front()
+        {
+            let (problem, id) = (Arc::clone(&problem), lease.lease);
+            evaluating = Some(tokio::spawn(async move {
                 let start = Instant::now();
                 let items = evaluate(&problem, lease.items, threads).await;
+                (id, items, start.elapsed().as_secs_f64())
+            }));
+        }
+        // Pull now with results that are ready (whatever else is out: a newer pull answers an
+        // older one held at the coordinator), or for more work while fewer leases are at hand
+        // than the round trip needs. Each batch rides on one pull at a time.
+        let at_hand = queued.len() + usize::from(evaluating.is_some());
+        let may_pull = Instant::now() >= quiet_until;
+        let uncarried = unacked.iter().position(|u| !u.carried);
+        let deliver = uncarried.is_some() && pulls.len() < 2 && (results_ready || may_pull);
+        let want_work = at_hand < prefetch.depth() && pulls.is_empty() && may_pull;
+        if deliver || want_work {
+            results_ready = false;
+            let results = uncarried.map(|i| {
+                unacked[i].carried = true;
+                unacked[i].batch.clone()
+            });
+            let carried = results.as_ref().map(|b| b.lease);
+            let request = PullRequest {
+                worker: wid.to_string(),
+                key: me.key,
+                threads: threads as u32,
+                problem_digest: digest,
+                seconds_per_candidate,
+                results,
+            };
+            let (session, run, timeout) = (session.clone(), run.to_string(), options.pull_timeout);
+            pulls.spawn(async move {
+                let sent = Instant::now();
+                let (answer, warning) = pull(&session, &run, request, timeout).await;
+                PullDone { sent, carried, answer, warning }
+            });
+        }
+        // Without a pull out, wake when the next one is allowed (if one is wanted).
+        let at_hand = queued.len() + usize::from(evaluating.is_some());
+        let wake = if pulls.is_empty() && (at_hand < prefetch.depth() || unacked.iter().any(|u| !u.carried)) {
+            quiet_until.saturating_duration_since(Instant::now())
+        } else {
+            Duration::from_secs(3600)
+        };
+        tokio::select! {
+            _ = shutdown.as_mut() => return Ok(RunEnd::Shutdown),
+            done = async { evaluating.as_mut().expect("guarded").await }, if evaluating.is_some() => {
+                evaluating = None;
+                let (lease, items, seconds) =
+                    done.map_err(|e| RunError::Fatal(anyhow::anyhow!("the evaluation task failed: {e}")))?;
+                let n = items.len();
+                prefetch.lease_evaluated(seconds);
                 // Thread-seconds per candidate over the whole run: the small first leases, whose
                 // time is mostly overhead, weigh as little as their few candidates.
-                busy_seconds += start.elapsed().as_secs_f64() * threads.min(n) as f64;
+                busy_seconds += seconds * threads.min(n) as f64;
+                n_evaluated += n as u64;
                 seconds_per_candidate = busy_seconds / n_evaluated.max(1) as f64;
-                // An unacknowledged older batch is dropped here: its candidates were re-leased.
-                carry = Some(ResultBatch { lease: lease.lease, items });
-            }
-            Message::Wait(w) => {
-                // Waiting is not serving: now and then, check that the run is still there, and
-                // after long without work, whether another run has some.
-                if last_check.elapsed() > Duration::from_secs(10) {
-                    last_check = Instant::now();
-                    if !coordinator_alive(session, run).await {
-                        return Ok(RunEnd::Lost(carry));
-                    }
-                    if last_lease.elapsed() > IDLE_BEFORE_LOOKING_ELSEWHERE
-                        && carry.is_none()
-                        && options.run.is_none()
-                        && other_runs(session, run).await
-                    {
-                        return Ok(RunEnd::NoWork);
-                    }
+                unacked.push_back(Unacked { batch: ResultBatch { lease, items }, carried: false });
+                while unacked.len() > MAX_UNACKED {
+                    unacked.pop_front();
                 }
-                let wait = Duration::from_millis(w.retry_after_ms as u64).min(LONGEST_WAIT);
-                tokio::select! {
-                    _ = shutdown.as_mut() => return Ok(RunEnd::Shutdown),
-                    _ = tokio::time::sleep(wait) => {}
+                results_ready = true;
+            }
+            Some(joined) = pulls.join_next(), if !pulls.is_empty() => {
+                let Ok(PullDone { sent, carried, answer, warning }) = joined else { continue };
+                // What it carried is free to ride on the next pull (unless acknowledged below).
+                if let Some(u) = unacked.iter_mut().find(|u| Some(u.batch.lease) == carried) {
+                    u.carried = false;
+                }
+                if let Some((reason, text)) = warning {
+                    warnings.warn(run, reason, || text);
+                }
+                let message = match answer? {
+                    Ok(m) => {
+                        silent_since = None;
+                        backoff = Duration::from_millis(50);
+                        m
+                    }
+                    Err(protocol::DecodeError::Version { got }) => return Err(version_refusal(got)),
+                    Err(_) => {
+                        // No answer: the coordinator is gone, restarting, or the router is. Keep the
+                        // results and ask again, unless the coordinator's token stays gone.
+                        let since = *silent_since.get_or_insert_with(Instant::now);
+                        if since.elapsed() > Duration::from_secs(3) && !coordinator_alive(session, run).await {
+                            return Ok(RunEnd::Lost(unacked.pop_back().map(|u| u.batch)));
+                        }
+                        quiet_until = Instant::now() + backoff;
+                        backoff = (backoff * 2).min(Duration::from_secs(1));
+                        continue;
+                    }
+                };
+                let acked = match &message {
+                    Message::Lease(l) => l.acked,
+                    Message::Wait(w) => w.acked,
+                    Message::Done(d) => d.acked,
+                    _ => unreachable!("only these pass the filter in `pull`"),
+                };
+                if let Some(acked) = acked {
+                    unacked.retain(|u| u.batch.lease != acked);
+                }
+                match message {
+                    Message::Lease(lease) => {
+                        prefetch.pull_answered_with_lease(sent.elapsed().as_secs_f64());
+                        last_lease = Instant::now();
+                        check_lease(&lease.items, &bounds).map_err(|e| {
+                            RunError::Refused(format!("the coordinator sent a lease out of bounds: {e}"))
+                        })?;
+                        if n_leases == 0 {
+                            info!(run = %run, candidates = lease.items.len(), "first lease");
+                        }
+                        tracing::debug!(run = %run, lease = %lease.lease, candidates = lease.items.len(), "lease received");
+                        n_leases += 1;
+                        queued.push_back(lease);
+                    }
+                    Message::Wait(w) => {
+                        // Waiting is not serving: now and then, check that the run is still there,
+                        // and after long without work, whether another run has some.
+                        let idle = queued.is_empty() && evaluating.is_none();
+                        if idle && last_check.elapsed() > Duration::from_secs(10) {
+                            last_check = Instant::now();
+                            if !coordinator_alive(session, run).await {
+                                return Ok(RunEnd::Lost(unacked.pop_back().map(|u| u.batch)));
+                            }
+                            if last_lease.elapsed() > IDLE_BEFORE_LOOKING_ELSEWHERE
+                                && unacked.is_empty()
+                                && options.run.is_none()
+                                && other_runs(session, run).await
+                            {
+                                return Ok(RunEnd::NoWork);
+                            }
+                        }
+                        quiet_until = Instant::now() + Duration::from_millis(w.retry_after_ms as u64).min(LONGEST_WAIT);
+                    }
+                    Message::Done(_) => {
+                        info!(run = %run, leases = n_leases, evaluated = n_evaluated, "run over");
+                        return Ok(RunEnd::Finished);
+                    }
+                    _ => unreachable!("filtered in `pull`"),
                 }
             }
-            Message::Done(_) => {
-                info!(run = %run, leases = n_leases, evaluated = n_evaluated, "run over");
-                return Ok(RunEnd::Finished);
-            }
-            _ => unreachable!("filtered above"),
+            _ = tokio::time::sleep(wake) => {}
         }
     }
 }
 
 /// Sends one pull and reads its answer: a lease, a wait or the end; `Err(DecodeError)` for no
 /// usable answer (none, a failure, or another message), `Err(RunError)` when the coordinator
-/// refused this worker.
+/// refused this worker; and a warning to log, if any.
 async fn pull(
     session: &zenoh::Session,
     run: &str,
     request: PullRequest,
     timeout: Duration,
-    warnings: &mut Warnings,
-) -> Result<Result<Message, protocol::DecodeError>, RunError> {
+) -> (Result<Result<Message, protocol::DecodeError>, RunError>, Option<(&'static str, String)>) {
     let get = session
         .get(keys::pull(run))
         .payload(protocol::encode(&Message::Pull(request)))
         .consolidation(ConsolidationMode::None)
         .timeout(timeout);
     let reply = async { get.await.ok()?.recv_async().await.ok() }.await;
+    let mut warning = None;
     let message = match reply.as_ref().map(|r| r.result()) {
         Some(Ok(sample)) => protocol::decode(&session::payload_bytes(sample.payload())),
         Some(Err(e)) => {
             let text = String::from_utf8_lossy(&session::payload_bytes(e.payload())).to_string();
             if let Some(reason) = text.strip_prefix("refused: ") {
-                return Err(RunError::Refused(format!(
-                    "the coordinator refused it: {}",
-                    protocol::printable(reason, 200)
-                )));
+                let refusal = format!("the coordinator refused it: {}", protocol::printable(reason, 200));
+                return (Err(RunError::Refused(refusal)), None);
             }
             if text != "Timeout" {
-                let text = protocol::printable(&text, 200);
-                warnings.warn(run, "pull-failed", || format!("pull failed: {text}"));
+                warning = Some(("pull-failed", format!("pull failed: {}", protocol::printable(&text, 200))));
             }
             Err(protocol::DecodeError::Malformed(text))
         }
         None => Err(protocol::DecodeError::Malformed("no reply".into())),
     };
     // Only a lease, a wait or the end answer a pull; anything else counts as no answer.
-    Ok(message.and_then(|m| match m {
+    let message = message.and_then(|m| match m {
         Message::Lease(_) | Message::Wait(_) | Message::Done(_) => Ok(m),
         other => {
             let kind = other.kind();
-            warnings.warn(run, "unexpected", || format!("a {kind} message answered a pull"));
+            warning = Some(("unexpected", format!("a {kind} message answered a pull")));
             Err(protocol::DecodeError::Malformed(kind.into()))
         }
-    }))
+    });
+    (Ok(message), warning)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_worker_keeps_one_lease_queued_and_more_when_its_round_trip_outlasts_a_lease() {
+        let mut p = Prefetch::default();
+        assert_eq!(p.depth(), 2, "unmeasured: one evaluating, one on its way");
+        p.pull_answered_with_lease(0.002);
+        p.lease_evaluated(0.050);
+        assert_eq!(p.depth(), 2, "a quick link: one queued is enough");
+        p.lease_evaluated(0.020);
+        p.pull_answered_with_lease(0.050);
+        assert_eq!(p.depth(), 2, "the quickest pull counts: 2 ms against 20 ms");
+        let mut slow = Prefetch::default();
+        slow.pull_answered_with_lease(0.060);
+        slow.lease_evaluated(0.025);
+        assert_eq!(slow.depth(), MAX_LEASES_AT_HAND, "a 60 ms round trip against 25 ms leases");
+        slow.lease_evaluated(0.0);
+        assert_eq!(slow.depth(), 2, "a zero time tells nothing");
+        slow.lease_evaluated(f64::MIN_POSITIVE);
+        assert_eq!(slow.depth(), MAX_LEASES_AT_HAND, "bounded");
+    }
 }

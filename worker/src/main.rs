@@ -104,6 +104,14 @@ async fn main_async(args: Args) -> ExitCode {
 fn main() -> ExitCode {
     let args = Args::parse();
     init_logging();
+    // A kernel variant forced by the environment must exist on this CPU, or nothing is served.
+    match common::simulate::cpu::check_environment() {
+        Ok(variant) => tracing::debug!(kernel = variant.name(), "simulation kernel"),
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    }
     let runtime =
         tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("tokio runtime");
     runtime.block_on(main_async(args))

@@ -6,6 +6,7 @@ use crate::design::{SuspensionDesign, SuspensionKind};
 use crate::model::{N_DOF, N_STATE, dof};
 use crate::vehicle::{N_CORNERS, VehicleParams};
 
+use super::cpu::SimdVariant;
 use super::lanes::{V, flat, flat_mut};
 use super::{LANES, N_CHANNELS, PreparedScenario, Response, Trace, channel, sums};
 
@@ -326,9 +327,10 @@ fn rk4_portable<const LAW: u8, const COMFORT: bool, R: Recorder>(
     rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
 }
 
-/// Picks the widest vector unit this CPU has. The arithmetic is the same in every variant (every
-/// product is fused exactly where the source says `mul_add`, and nowhere else), so the results are
-/// bit-identical whichever runs.
+/// Runs the kernel built for this thread's vector unit ([`super::cpu::current`]: the widest the CPU
+/// has, unless forced). The arithmetic is the same in every variant (every product is fused
+/// exactly where the source says `mul_add`, and nowhere else), so the results are bit-identical
+/// whichever runs.
 fn rk4_dispatch<R: Recorder>(
     kind: SuspensionKind,
     prep: &PreparedScenario,
@@ -338,18 +340,15 @@ fn rk4_dispatch<R: Recorder>(
     rec: &mut R,
 ) -> (Outputs, [V; sums::COUNT]) {
     let comfort = prep.comfort;
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
-            // SAFETY: the features the function is compiled for were just detected.
-            return unsafe { with_law!(kind, comfort, rk4_lanes_avx512, prep, kc, d, x0, rec) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: as above.
-            return unsafe { with_law!(kind, comfort, rk4_lanes_avx2, prep, kc, d, x0, rec) };
-        }
+    match super::cpu::current() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: a variant is only selected or forced once its features were detected.
+        SimdVariant::Avx512 => unsafe { with_law!(kind, comfort, rk4_lanes_avx512, prep, kc, d, x0, rec) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdVariant::Avx2 => unsafe { with_law!(kind, comfort, rk4_lanes_avx2, prep, kc, d, x0, rec) },
+        _ => with_law!(kind, comfort, rk4_portable, prep, kc, d, x0, rec),
     }
-    with_law!(kind, comfort, rk4_portable, prep, kc, d, x0, rec)
 }
 
 fn lanes_from_state(x0: &[f64; N_STATE]) -> State {

@@ -5,6 +5,7 @@
 //! - [`scenario`]: car, road, speed and time grid; the road sampled once per scenario.
 //! - `lanes`: one value per SIMD lane, with element-wise arithmetic.
 //! - `kernel`: the RK4 kernel, force by force, and its CPU dispatch.
+//! - [`cpu`]: which vector unit the kernel runs on (the widest, or forced by `SUSPENSION_SIMD`).
 //! - `exact`: the exact integrator of the linear laws (the reference the kernel is checked against).
 //!
 //! The RK4 kernel keeps one design per lane (structure of arrays), so a design's arithmetic does not
@@ -12,6 +13,7 @@
 //! every batch, on every worker. Products are fused only where written (`mul_add`, rounded once
 //! as IEEE 754 requires), never by the compiler, which keeps that true across CPUs.
 
+pub mod cpu;
 mod exact;
 mod kernel;
 mod lanes;

@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use tokio::sync::mpsc;
 use tracing::{info, warn};
 use zenoh::query::Query;
@@ -31,9 +31,17 @@ use dispatcher::{Action, BusStatus, Dispatcher, Event, PullId};
 pub use dispatcher::{BusCounters, DispatchSettings, ProblemShape};
 
 enum Command {
-    Generation { generation: u32, items: Vec<WorkItem>, results: mpsc::UnboundedSender<(u32, Evaluation)> },
+    /// A generation's candidates; generations before `oldest` are no longer wanted.
+    Generation {
+        generation: u32,
+        items: Vec<WorkItem>,
+        oldest: u32,
+    },
     Finish,
 }
+
+/// A recorded result: generation, candidate index, evaluation.
+type Recorded = (u32, u32, Evaluation);
 
 /// What the dispatcher task shares with the run loop.
 #[derive(Default)]
@@ -49,6 +57,8 @@ pub struct ZenohEvaluator {
     runtime: Arc<tokio::runtime::Runtime>,
     run: String,
     commands: mpsc::UnboundedSender<Command>,
+    /// Results as the dispatcher records them (each candidate once).
+    results: mpsc::UnboundedReceiver<Recorded>,
     shared: Arc<Mutex<Shared>>,
     dispatcher: Option<tokio::task::JoinHandle<()>>,
     meta: tokio::task::JoinHandle<()>,
@@ -75,6 +85,7 @@ impl ZenohEvaluator {
     ) -> Result<Self> {
         let shared = Arc::new(Mutex::new(Shared::default()));
         let (commands, command_rx) = mpsc::unbounded_channel();
+        let (results_tx, results) = mpsc::unbounded_channel();
         let digest = protocol::problem_digest(&problem);
         let meta = protocol::encode(&Message::Meta(RunMeta { run: run.clone(), problem_digest: digest, problem }));
         let client_of_router = settings.client_of_router;
@@ -103,7 +114,7 @@ impl ZenohEvaluator {
             });
             let adapter =
                 Adapter { session: session.clone(), shared: shared.clone(), client_of_router, run: run.clone() };
-            let dispatcher = tokio::spawn(adapter.serve(machine, pulls, workers, command_rx));
+            let dispatcher = tokio::spawn(adapter.serve(machine, pulls, workers, command_rx, results_tx));
             // Announce the run last, once every queryable is in place.
             let token = session.liveliness().declare_token(keys::coordinator(&run)).await.map_err(zerr)?;
             anyhow::Ok((token, meta_task, dispatcher))
@@ -113,6 +124,7 @@ impl ZenohEvaluator {
             runtime,
             run,
             commands,
+            results,
             shared,
             dispatcher: Some(dispatcher),
             meta: meta_task,
@@ -131,26 +143,19 @@ impl ZenohEvaluator {
 }
 
 impl Evaluator for ZenohEvaluator {
-    fn evaluate(&mut self, candidates: &[Candidate], report: &mut dyn FnMut(CandidateId, Evaluation)) -> Result<()> {
-        let Some(first) = candidates.first() else { return Ok(()) };
-        let generation = first.id.generation;
-        let (tx, mut rx) = mpsc::unbounded_channel();
+    fn submit(&mut self, generation: u32, candidates: &[Candidate], oldest: u32) -> Result<()> {
         let items: Vec<WorkItem> =
             candidates.iter().map(|c| WorkItem { generation, index: c.id.index, x: c.x.clone() }).collect();
         self.commands
-            .send(Command::Generation { generation, items, results: tx })
-            .map_err(|_| anyhow::anyhow!("the bus dispatcher has stopped"))?;
-        let by_index: HashMap<u32, CandidateId> = candidates.iter().map(|c| (c.id.index, c.id)).collect();
-        let mut received = 0;
-        while received < candidates.len() {
-            let Some((index, evaluation)) = self.runtime.block_on(rx.recv()) else {
-                anyhow::bail!("the bus dispatcher stopped in generation {generation}");
-            };
-            let id = *by_index.get(&index).context("the dispatcher returned an unknown candidate")?;
-            report(id, evaluation);
-            received += 1;
-        }
-        Ok(())
+            .send(Command::Generation { generation, items, oldest })
+            .map_err(|_| anyhow::anyhow!("the bus dispatcher has stopped"))
+    }
+
+    fn next_result(&mut self) -> Result<(CandidateId, Evaluation)> {
+        let Some((generation, index, evaluation)) = self.runtime.block_on(self.results.recv()) else {
+            anyhow::bail!("the bus dispatcher stopped while results were awaited");
+        };
+        Ok((CandidateId { generation, index }, evaluation))
     }
 
     fn describe(&self) -> String {
@@ -215,12 +220,12 @@ impl Adapter {
         pulls: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
         workers: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
         mut commands: mpsc::UnboundedReceiver<Command>,
+        results: mpsc::UnboundedSender<Recorded>,
     ) {
         let start = Instant::now();
         // Every pull handed to the dispatcher is answered by it, now or later: held until then.
         let mut queries: HashMap<PullId, Query> = HashMap::new();
         let mut next_pull = 0u64;
-        let mut results: Option<(u32, mpsc::UnboundedSender<(u32, Evaluation)>)> = None;
         let mut finished = false;
         let mut tick = tokio::time::interval(Duration::from_millis(100));
         let mut actions = Vec::new();
@@ -251,9 +256,8 @@ impl Adapter {
                 }
                 command = commands.recv(), if !finished => {
                     let event = match command {
-                        Some(Command::Generation { generation, items, results: tx }) => {
-                            results = Some((generation, tx));
-                            Event::Generation { generation, items }
+                        Some(Command::Generation { generation, items, oldest }) => {
+                            Event::Generation { generation, items, oldest }
                         }
                         Some(Command::Finish) | None => {
                             finished = true;
@@ -281,7 +285,7 @@ impl Adapter {
         &self,
         actions: &mut Vec<Action>,
         queries: &mut HashMap<PullId, Query>,
-        results: &Option<(u32, mpsc::UnboundedSender<(u32, Evaluation)>)>,
+        results: &mpsc::UnboundedSender<Recorded>,
         found: &mpsc::UnboundedSender<String>,
     ) {
         for action in actions.drain(..) {
@@ -297,11 +301,7 @@ impl Adapter {
                     }
                 }
                 Action::Record { generation, index, evaluation, .. } => {
-                    if let Some((g, tx)) = results
-                        && *g == generation
-                    {
-                        let _ = tx.send((index, evaluation));
-                    }
+                    let _ = results.send((generation, index, evaluation));
                 }
                 Action::Log(line) => match line.level {
                     Level::Info => info!("{}", line.text),

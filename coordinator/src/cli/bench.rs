@@ -32,6 +32,8 @@ enum Part {
     Dispatcher,
     /// Workers behind network latency (a delaying TCP proxy); not part of `all` (about a minute).
     Fleet,
+    /// Quality of `--pipeline N` against the default mode at equal evaluations; not part of `all`.
+    Pipeline,
     All,
 }
 
@@ -150,6 +152,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.part == Part::Fleet {
         super::bench_fleet::bench_fleet(args.repeat.min(3))?;
     }
+    if args.part == Part::Pipeline {
+        super::bench_pipeline::bench_pipeline()?;
+    }
     Ok(())
 }
 
@@ -176,7 +181,7 @@ fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f
         }
         let n_items = (pulls + 2 * workers) as u32;
         let items = (0..n_items).map(|i| common::protocol::WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
-        d.handle(now, Event::Generation { generation: 1, items: items.collect() }, &mut out);
+        d.handle(now, Event::Generation { generation: 1, items: items.collect(), oldest: 1 }, &mut out);
         let mut carry: Vec<Option<ResultBatch>> = vec![None; workers];
         let mut spent = Duration::ZERO;
         // One warm-up round, so every worker holds a lease; then the measured pulls.
@@ -257,7 +262,7 @@ fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
         let items = (0..100).map(|i| WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
-        d.handle(now, Event::Generation { generation: 1, items: items.collect() }, &mut out);
+        d.handle(now, Event::Generation { generation: 1, items: items.collect(), oldest: 1 }, &mut out);
         for i in 0..cap {
             let name = common::protocol::certified_name(&format!("s-{i}"), i as u128);
             d.handle(now, Event::WorkerAppeared { name: name.clone() }, &mut out);

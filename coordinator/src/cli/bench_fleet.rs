@@ -1,8 +1,9 @@
 //! `coordinator bench --part fleet`: what network latency costs a run. The passive suspension,
 //! population 200 x 30 generations, two worker processes with one thread each reaching the router
 //! through [`LatencyProxy`] at 0, 1, 5 and 25 ms one way; the coordinator reaches the router
-//! directly. Time against 0 ms, the lower bound of a generational run (a round trip per
-//! generation), and whether the front is the same bits at every delay.
+//! directly. In the default mode and pipelined (`--pipeline N`: generations bred ahead); time
+//! against the same mode at 0 ms, the lower bound of the default mode (a round trip per
+//! generation), and whether each mode's front is the same bits at every delay.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -21,6 +22,8 @@ use crate::transport::make_evaluator;
 const POPULATION: usize = 200;
 const GENERATIONS: usize = 30;
 const DELAYS_MS: [u64; 4] = [0, 1, 5, 25];
+/// The default mode, then pipelines of these depths.
+const PIPELINES: [usize; 4] = [0, 1, 2, 4];
 
 /// Kills the worker processes however the bench ends.
 struct Workers(Vec<std::process::Child>);
@@ -61,9 +64,10 @@ pub(super) fn bench_fleet(repeat: usize) -> Result<()> {
     };
     let mut config = RunConfig::default();
     config.transport.bus.connect = vec![endpoint];
-    let params = Nsga2Params { pop_size: POPULATION, generations: GENERATIONS, seed: 1, ..Nsga2Params::default() };
     // One run: its wall time and its front.
-    let run = |delay_ms: u64| -> Result<(f64, Vec<Vec<f64>>)> {
+    let run = |delay_ms: u64, pipeline: usize| -> Result<(f64, Vec<Vec<f64>>)> {
+        let params =
+            Nsga2Params { pop_size: POPULATION, generations: GENERATIONS, seed: 1, pipeline, ..Nsga2Params::default() };
         proxy.set_delay(Duration::from_millis(delay_ms));
         let mut evaluator = make_evaluator(&config, problem.clone(), &spec, shape)?;
         let start = Instant::now();
@@ -73,32 +77,40 @@ pub(super) fn bench_fleet(repeat: usize) -> Result<()> {
         Ok((seconds, outcome.front_objectives()))
     };
     // Warm up: the workers join and measure their speed.
-    run(0)?;
+    run(0, 0)?;
     println!(
         "fleet: passive suspension, pop {POPULATION} x {GENERATIONS} generations, 2 worker processes x 1 thread \
-         through a TCP proxy (one-way delay), coordinator and router in this process; median of {}",
+         through a TCP proxy (one-way delay), coordinator and router in this process; median of {}; \
+         each mode against itself at 0 ms",
         repeat.max(1)
     );
-    println!("| one-way delay | default mode | vs 0 ms | bound: + one round trip per generation | same front |");
-    println!("|---|---|---|---|---|");
-    let mut base = None;
-    let mut reference_front = None;
+    let modes: Vec<String> =
+        PIPELINES.iter().map(|&p| if p == 0 { "default".to_string() } else { format!("--pipeline {p}") }).collect();
+    println!("| one-way delay | {} | default bound: + one round trip per generation | same front |", modes.join(" | "));
+    println!("|---|{}---|---|", "---|".repeat(PIPELINES.len()));
+    let mut base = vec![None; PIPELINES.len()];
+    let mut reference_fronts = vec![None; PIPELINES.len()];
     for delay in DELAYS_MS {
-        let mut times = Vec::new();
+        let mut cells = Vec::new();
         let mut same = true;
-        for _ in 0..repeat.max(1) {
-            let (seconds, front) = run(delay)?;
-            times.push(seconds);
-            let reference = reference_front.get_or_insert_with(|| front.clone());
-            same &= *reference == front;
+        for (m, &pipeline) in PIPELINES.iter().enumerate() {
+            let mut times = Vec::new();
+            for _ in 0..repeat.max(1) {
+                let (seconds, front) = run(delay, pipeline)?;
+                times.push(seconds);
+                let reference = reference_fronts[m].get_or_insert_with(|| front.clone());
+                same &= *reference == front;
+            }
+            times.sort_by(f64::total_cmp);
+            let median = times[times.len() / 2];
+            let zero = *base[m].get_or_insert(median);
+            cells.push(format!("{median:.2} s ({:.2}x)", median / zero));
         }
-        times.sort_by(f64::total_cmp);
-        let median = times[times.len() / 2];
-        let zero = *base.get_or_insert(median);
+        let zero = base[0].expect("the default mode ran first");
         let bound = zero + GENERATIONS as f64 * 2.0 * delay as f64 * 1e-3;
         println!(
-            "| {delay} ms | {median:.2} s | {:.2}x | {bound:.2} s ({:.2}x) | {} |",
-            median / zero,
+            "| {delay} ms | {} | {bound:.2} s ({:.2}x) | {} |",
+            cells.join(" | "),
             bound / zero,
             if same { "yes" } else { "NO" }
         );

@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_fleet;
+mod bench_pipeline;
 mod router;
 pub mod run;
 pub mod simulate;

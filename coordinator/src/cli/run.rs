@@ -34,6 +34,11 @@ pub struct RunArgs {
     /// Seed of the run's random stream.
     #[arg(long)]
     seed: Option<u64>,
+    /// Generations bred ahead, 0 (standard NSGA-II, the default) to 8: with N, up to N + 1
+    /// generations are evaluated at once, so workers do not wait at a generation's end. Same
+    /// seed, same front, whatever the workers; the search differs from N = 0.
+    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(u64).range(0..=crate::optimizer::MAX_PIPELINE as u64))]
+    pipeline: Option<u64>,
     /// SBX crossover probability per pair (default 0.9).
     #[arg(long, allow_hyphen_values = true)]
     p_c: Option<f64>,
@@ -123,6 +128,7 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
         o.max_evaluations = args.max_evaluations;
     }
     set(&mut o.seed, args.seed);
+    set(&mut o.pipeline, args.pipeline.map(|n| n as usize));
     set(&mut o.crossover.probability, args.p_c);
     set(&mut o.crossover.eta, args.eta_c);
     if args.p_m.is_some() {

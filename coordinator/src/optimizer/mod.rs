@@ -7,7 +7,7 @@ pub mod operators;
 pub mod random;
 pub mod sorting;
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::hash::{BuildHasherDefault, Hasher};
 
 use serde::{Deserialize, Serialize};
@@ -33,7 +33,15 @@ pub struct Nsga2Params {
     pub mutation: PolynomialMutation,
     /// Re-draw offspring identical to a parent or to another offspring (pymoo's default).
     pub eliminate_duplicates: bool,
+    /// Generations bred ahead (0 = standard NSGA-II): the offspring of generation g + 1 are bred
+    /// from the survivors of generation g - `pipeline`, so up to `pipeline + 1` generations are
+    /// evaluated at once and workers never wait at a generation's end. Survival stays in order,
+    /// so the run is as deterministic as the standard one.
+    pub pipeline: usize,
 }
+
+/// The deepest pipeline allowed: more only breeds from older survivors for no gain in speed.
+pub const MAX_PIPELINE: usize = 8;
 
 impl Default for Nsga2Params {
     fn default() -> Self {
@@ -45,6 +53,7 @@ impl Default for Nsga2Params {
             crossover: SimulatedBinaryCrossover::default(),
             mutation: PolynomialMutation::default(),
             eliminate_duplicates: true,
+            pipeline: 0,
         }
     }
 }
@@ -60,6 +69,9 @@ impl Nsga2Params {
         }
         if self.max_evaluations.is_some_and(|m| m < self.pop_size as u64) {
             return Err(SettingsError::BudgetBelowPopulation);
+        }
+        if self.pipeline > MAX_PIPELINE {
+            return Err(SettingsError::PipelineTooDeep(self.pipeline));
         }
         let probabilities = [
             ("crossover probability p_c", Some(self.crossover.probability)),
@@ -94,6 +106,8 @@ pub enum SettingsError {
     NoGenerations,
     #[error("max_evaluations must cover at least the initial population")]
     BudgetBelowPopulation,
+    #[error("pipeline must be 0 (standard NSGA-II) to {MAX_PIPELINE}, got {0}")]
+    PipelineTooDeep(usize),
     #[error("{name} must be within [0, 1], got {value}")]
     Probability { name: &'static str, value: f64 },
     #[error("{name} must be a finite number >= 0, got {value}")]
@@ -181,7 +195,7 @@ impl Individual {
 /// Why a result was not taken.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TellError {
-    #[error("candidate {0:?} is not of the generation being evaluated ({1})")]
+    #[error("candidate {0:?} is not of a generation being evaluated (the oldest is {1})")]
     WrongGeneration(CandidateId, u32),
     #[error("candidate {0:?} does not exist")]
     UnknownCandidate(CandidateId),
@@ -197,18 +211,32 @@ pub struct Nsga2 {
     n_objectives: usize,
     n_constraints: usize,
     rng: RandomStream,
-    /// The generation being evaluated (1 = initial population).
-    generation: u32,
+    /// The last generation made (1 = initial population).
+    made: u32,
     /// The survivors so far (empty before generation 1 is told).
     population: Vec<Individual>,
-    /// Candidates of the current generation and their results as they come in.
+    /// Generations made and not yet survived, oldest first (one, unless pipelined).
+    in_flight: VecDeque<InFlight>,
+    evaluations: u64,
+    /// Failed evaluations by reason.
+    failures: BTreeMap<String, u64>,
+}
+
+/// A generation's candidates and their results as they come in.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct InFlight {
+    generation: u32,
     pending: Vec<Vec<f64>>,
     results: Vec<Option<Individual>>,
     /// How many of `results` are still `None`.
     missing: usize,
-    evaluations: u64,
-    /// Failed evaluations by reason.
-    failures: BTreeMap<String, u64>,
+}
+
+impl InFlight {
+    fn new(generation: u32, pending: Vec<Vec<f64>>) -> Self {
+        let n = pending.len();
+        Self { generation, pending, results: vec![None; n], missing: n }
+    }
 }
 
 impl Nsga2 {
@@ -230,19 +258,15 @@ impl Nsga2 {
         let mut rng = RandomStream::new(params.seed);
         let pending: Vec<Vec<f64>> =
             (0..params.pop_size).map(|_| bounds.iter().map(|&(lo, hi)| rng.uniform(lo, hi)).collect()).collect();
-        let results = vec![None; pending.len()];
-        let missing = pending.len();
         Ok(Self {
             params,
             bounds,
             n_objectives,
             n_constraints,
             rng,
-            generation: 1,
+            made: 1,
             population: Vec::new(),
-            pending,
-            results,
-            missing,
+            in_flight: VecDeque::from([InFlight::new(1, pending)]),
             evaluations: 0,
             failures: BTreeMap::new(),
         })
@@ -256,9 +280,15 @@ impl Nsga2 {
         &self.params
     }
 
-    /// The generation being evaluated (1 = initial population).
+    /// The oldest generation being evaluated (1 = initial population); the last one once the
+    /// run is finished.
     pub fn generation(&self) -> u32 {
-        self.generation
+        self.in_flight.front().map_or(self.made, |g| g.generation)
+    }
+
+    /// The generations being evaluated, oldest first (more than one only when pipelined).
+    pub fn generations_in_flight(&self) -> impl Iterator<Item = u32> + '_ {
+        self.in_flight.iter().map(|g| g.generation)
     }
 
     pub fn evaluations(&self) -> u64 {
@@ -276,66 +306,76 @@ impl Nsga2 {
 
     /// True once the last generation has been told, or the evaluation budget is spent.
     pub fn is_finished(&self) -> bool {
-        self.pending.is_empty()
+        self.in_flight.is_empty()
     }
 
-    /// The candidates of the current generation that still lack a result.
+    /// The candidates of the generations being evaluated that still lack a result, oldest
+    /// generation first.
     pub fn ask(&self) -> Vec<Candidate> {
-        self.pending
+        self.in_flight
             .iter()
-            .zip(&self.results)
-            .enumerate()
-            .filter(|(_, (_, r))| r.is_none())
-            .map(|(i, (x, _))| Candidate {
-                id: CandidateId { generation: self.generation, index: i as u32 },
-                x: x.clone(),
+            .flat_map(|g| {
+                g.pending.iter().zip(&g.results).enumerate().filter(|(_, (_, r))| r.is_none()).map(|(i, (x, _))| {
+                    Candidate { id: CandidateId { generation: g.generation, index: i as u32 }, x: x.clone() }
+                })
             })
             .collect()
     }
 
-    /// Takes the result of one candidate. When the generation is complete, survival runs and the
-    /// next generation's candidates are made; returns true then.
+    /// Takes the result of one candidate. When the oldest generation is complete, survival runs
+    /// and the next generation's candidates are made; returns true then. (A later generation
+    /// completed before it waits for [`Nsga2::advance_ready`].)
     pub fn tell(&mut self, id: CandidateId, evaluation: Evaluation) -> Result<bool, TellError> {
-        if id.generation != self.generation || self.pending.is_empty() {
-            return Err(TellError::WrongGeneration(id, self.generation));
-        }
-        let slot = self.results.get_mut(id.index as usize).ok_or(TellError::UnknownCandidate(id))?;
+        let oldest = self.generation();
+        let (n_objectives, n_constraints) = (self.n_objectives, self.n_constraints);
+        let g = self
+            .in_flight
+            .iter_mut()
+            .find(|g| g.generation == id.generation)
+            .ok_or(TellError::WrongGeneration(id, oldest))?;
+        let slot = g.results.get_mut(id.index as usize).ok_or(TellError::UnknownCandidate(id))?;
         if slot.is_some() {
             return Err(TellError::AlreadyTold(id));
         }
         let individual = Individual::from_evaluation(
-            std::mem::take(&mut self.pending[id.index as usize]),
+            std::mem::take(&mut g.pending[id.index as usize]),
             evaluation,
-            self.n_objectives,
-            self.n_constraints,
+            n_objectives,
+            n_constraints,
         );
         if let Some(reason) = &individual.failure {
             *self.failures.entry(reason.clone()).or_default() += 1;
         }
         *slot = Some(individual);
+        g.missing -= 1;
         self.evaluations += 1;
-        self.missing -= 1;
-        if self.missing > 0 {
-            return Ok(false);
-        }
-        self.advance();
-        Ok(true)
+        Ok(self.advance_ready())
     }
 
-    /// Elitist survival of parents + offspring, then the next offspring.
-    fn advance(&mut self) {
-        let mut merged = std::mem::take(&mut self.population);
-        merged.extend(self.results.drain(..).map(|r| r.expect("all results present")));
-        self.population = survive(merged, self.params.pop_size);
-        self.pending.clear();
-        let budget_left =
-            self.params.max_evaluations.is_none_or(|m| self.evaluations + self.params.pop_size as u64 <= m);
-        if (self.generation as usize) < self.params.generations && budget_left {
-            self.generation += 1;
-            self.pending = self.make_offspring();
-            self.results = vec![None; self.pending.len()];
-            self.missing = self.pending.len();
+    /// Runs survival of the oldest generation if all its results are in, and makes the
+    /// generations that its survivors breed; returns whether it did.
+    pub fn advance_ready(&mut self) -> bool {
+        if self.in_flight.front().is_none_or(|g| g.missing > 0) {
+            return false;
         }
+        let done = self.in_flight.pop_front().expect("checked above");
+        let mut merged = std::mem::take(&mut self.population);
+        merged.extend(done.results.into_iter().map(|r| r.expect("all results present")));
+        self.population = survive(merged, self.params.pop_size);
+        // Survivors of generation g breed generation g + 1 + pipeline (the first survivors breed
+        // every generation up to that): each generation is bred once, in order, from one stream.
+        let last_wanted = (done.generation as usize + 1 + self.params.pipeline).min(self.params.generations);
+        while (self.made as usize) < last_wanted && self.budget_allows_another() {
+            self.made += 1;
+            let offspring = self.make_offspring();
+            self.in_flight.push_back(InFlight::new(self.made, offspring));
+        }
+        true
+    }
+
+    /// The evaluation budget covers one more generation than those made.
+    fn budget_allows_another(&self) -> bool {
+        self.params.max_evaluations.is_none_or(|m| (self.made as u64 + 1) * self.params.pop_size as u64 <= m)
     }
 
     fn make_offspring(&mut self) -> Vec<Vec<f64>> {

@@ -132,7 +132,12 @@ impl Harness {
     }
 
     pub fn generation(&mut self, generation: u32, n: u32) {
-        self.handle(Event::Generation { generation, items: items(generation, n) });
+        self.handle(Event::Generation { generation, items: items(generation, n), oldest: generation });
+    }
+
+    /// A generation added while the generations from `oldest` on stay open (a pipelined run).
+    pub fn generation_pipelined(&mut self, generation: u32, n: u32, oldest: u32) {
+        self.handle(Event::Generation { generation, items: items(generation, n), oldest });
     }
 
     /// Sends a pull; its id (the answer may come now or later).

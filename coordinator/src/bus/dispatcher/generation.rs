@@ -4,30 +4,33 @@
 use super::*;
 
 impl Dispatcher {
-    pub(super) fn start_generation(&mut self, now: Now, number: u32, items: Vec<WorkItem>, out: &mut Vec<Action>) {
-        if let Some(previous) = &self.generation {
-            self.last_generation_time = Some(now.saturating_sub(previous.started));
-            self.past = Some((previous.number, previous.digests.clone()));
+    pub(super) fn start_generation(
+        &mut self,
+        now: Now,
+        number: u32,
+        items: Vec<WorkItem>,
+        oldest: u32,
+        out: &mut Vec<Action>,
+    ) {
+        // Generations that survived close (and any beyond the bound); a repeated number is ignored.
+        while let Some(front) = self.generations.front()
+            && (front.number < oldest.min(number) || self.generations.len() >= MAX_OPEN_GENERATIONS)
+        {
+            let done = self.generations.pop_front().expect("checked above");
+            self.close_generation(now, done);
         }
-        // Leases of the previous generation are closed: their results will count as late. A
-        // worker still holding one active (its candidates had to be copied to others) is put on
-        // probation: one candidate per lease until one comes back whole and in time.
-        let open: Vec<LeaseId> = self.leases.keys().copied().collect();
-        for id in open {
-            if let Some(lease) = self.close_lease(id)
-                && lease.active
-                && let Some(w) = self.workers.get_mut(&lease.worker)
-            {
-                w.probation = true;
-            }
+        if self.generations.iter().any(|g| g.number >= number) {
+            return;
         }
-        self.overdue.clear();
-        self.overdue_items = 0;
-        self.copyable.clear();
-        self.suspects.clear();
+        if self.generations.is_empty() {
+            self.overdue.clear();
+            self.overdue_items = 0;
+            self.copyable.clear();
+            self.suspects.clear();
+        }
         self.stalled = false;
         let n = items.len();
-        self.generation = Some(Generation {
+        self.generations.push_back(Generation {
             number,
             items,
             recorded: vec![false; n],
@@ -47,13 +50,34 @@ impl Dispatcher {
         self.serve_held(now, out);
     }
 
+    /// A generation that survived: its leases close, so their results will count as late. A
+    /// worker still holding one active (its candidates had to be copied to others) is put on
+    /// probation: one candidate per lease until one comes back whole and in time.
+    fn close_generation(&mut self, now: Now, done: Generation) {
+        self.last_generation_time = Some(now.saturating_sub(done.started));
+        let of_it: Vec<LeaseId> =
+            self.leases.iter().filter(|(_, l)| l.generation == done.number).map(|(id, _)| *id).collect();
+        for id in of_it {
+            if let Some(lease) = self.close_lease(id)
+                && lease.active
+                && let Some(w) = self.workers.get_mut(&lease.worker)
+            {
+                w.probation = true;
+            }
+        }
+        for (_, lost) in self.suspects.values_mut() {
+            lost.retain(|(g, _)| *g != done.number);
+        }
+        self.past = Some((done.number, done.digests));
+    }
+
     pub(super) fn finish(&mut self, now: Now, out: &mut Vec<Action>) {
         self.finished_at = Some(now);
         let open: Vec<LeaseId> = self.leases.keys().copied().collect();
         for id in open {
             self.close_lease(id);
         }
-        self.generation = None;
+        self.generations.clear();
         for (_, held) in std::mem::take(&mut self.held).into_iter().chain(std::mem::take(&mut self.tokenless)) {
             if let Some(w) = self.workers.get_mut(&held.worker) {
                 w.owed_done = false;
@@ -67,9 +91,9 @@ impl Dispatcher {
 
     /// Puts candidates that nobody holds any more back at the front of the queue; with a worker
     /// death, counts it against each, and marks failed those that reached `max_attempts`.
-    pub(super) fn requeue(&mut self, now: Now, items: &[u32], why: Loss) {
+    pub(super) fn requeue(&mut self, now: Now, generation: u32, items: &[u32], why: Loss) {
         let (max_attempts, death_window) = (self.settings.max_attempts, self.settings.death_window);
-        let Some(g) = self.generation.as_mut() else { return };
+        let Some(g) = open_generation(&mut self.generations, generation) else { return };
         let mut requeued = 0;
         let mut poisoned = Vec::new();
         for &i in items.iter().rev() {
@@ -95,7 +119,6 @@ impl Dispatcher {
             }
             g.push_pending(i, now);
         }
-        let generation = g.number;
         match why {
             Loss::WorkerLost { .. } | Loss::Forgotten => self.counters.requeued_lost_worker += requeued,
             Loss::Deadline => self.counters.requeued_deadline += requeued,
@@ -130,7 +153,7 @@ impl Dispatcher {
         evaluation: Evaluation,
         source: Source,
     ) -> bool {
-        let Some(g) = self.generation.as_mut().filter(|g| g.number == generation) else { return false };
+        let Some(g) = open_generation(&mut self.generations, generation) else { return false };
         let Some(slot) = g.recorded.get_mut(index as usize) else { return false };
         if *slot {
             return false;
@@ -147,16 +170,20 @@ impl Dispatcher {
 
     /// A generation without any result for the stall timeout: every active lease is re-queued.
     pub(super) fn watchdog(&mut self, now: Now, out: &mut Vec<Action>) {
-        let Some(g) = self.generation.as_ref() else { return };
+        // The last progress of any open generation still missing results.
+        let Some(last_progress) = self.generations.iter().filter(|g| !g.is_complete()).map(|g| g.last_progress).max()
+        else {
+            return;
+        };
         let timeout = self.settings.stall_timeout.unwrap_or_else(|| {
             let typical = self.last_generation_time.map_or(Duration::ZERO, |t| t.saturating_mul(10));
             typical.max(self.settings.stall_floor)
         });
-        if g.is_complete() || now.saturating_sub(g.last_progress) < timeout || self.deadlines.is_empty() {
+        if now.saturating_sub(last_progress) < timeout || self.deadlines.is_empty() {
             return;
         }
-        let number = g.number;
-        let left = g.items.len() - g.n_recorded;
+        let numbers: Vec<String> = self.generations.iter().map(|g| g.number.to_string()).collect();
+        let left = self.open_work().1;
         let active: Vec<LeaseId> = self.deadlines.iter().map(|(_, id)| *id).collect();
         let mut holders: BTreeMap<Box<str>, usize> = BTreeMap::new();
         for id in active {
@@ -171,7 +198,8 @@ impl Dispatcher {
         self.out_log.push(LogLine {
             level: Level::Warn,
             text: format!(
-                "run {run}: generation {number} stalled: no result for {:.0} s, {left} candidates missing; re-queued the leases of {}{}",
+                "run {run}: generation {} stalled: no result for {:.0} s, {left} candidates missing; re-queued the leases of {}{}",
+                numbers.join(", "),
                 timeout.as_secs_f64(),
                 shown.join(", "),
                 if more > 0 { format!(" and {more} more workers") } else { String::new() }
@@ -179,7 +207,7 @@ impl Dispatcher {
         });
         self.counters.stalls += 1;
         self.stalled = true;
-        if let Some(g) = self.generation.as_mut() {
+        for g in self.generations.iter_mut() {
             g.last_progress = now;
         }
         out.push(Action::Stalled);

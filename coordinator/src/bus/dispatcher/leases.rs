@@ -9,6 +9,7 @@ const LEASE_TIME_IN_ROUND_TRIPS: f64 = 4.0;
 
 /// What came back of an active lease, for [`Dispatcher::after_return`].
 struct Returned<'a> {
+    generation: u32,
     /// The lease's items, sorted.
     items: &'a [u32],
     /// Which of them came back with a valid result.
@@ -33,7 +34,7 @@ impl Dispatcher {
         self.closed.insert(id, ClosedLease { worker: lease.worker.clone() });
         self.closed_order.push_back(id);
         // Closed leases only serve acknowledgements: keep the most recent few.
-        let cap = 2 * self.generation.as_ref().map_or(0, |g| g.items.len()) + 2 * self.settings.max_workers.min(4096);
+        let cap = 2 * self.open_work().0 + 2 * self.settings.max_workers.min(4096);
         while self.closed_order.len() > cap.max(64) {
             if let Some(old) = self.closed_order.pop_front() {
                 self.closed.remove(&old);
@@ -59,7 +60,7 @@ impl Dispatcher {
             w.leases.retain(|l| *l != id);
             w.outstanding = w.outstanding.saturating_sub(lease.items.len());
         }
-        if let Some(g) = self.generation.as_mut() {
+        if let Some(g) = open_generation(&mut self.generations, lease.generation) {
             for &i in &lease.items {
                 g.holders[i as usize] = g.holders[i as usize].saturating_sub(1);
             }
@@ -67,29 +68,29 @@ impl Dispatcher {
     }
 
     /// An active lease's candidates go back to the queue; the lease stays open (overdue) so a late
-    /// result is still taken.
-    pub(super) fn lose_lease(&mut self, now: Now, id: LeaseId, why: Loss) -> Vec<u32> {
-        let Some(mut lease) = self.leases.remove(&id) else { return vec![] };
+    /// result is still taken. Returns its generation and candidates (none if it was not active).
+    pub(super) fn lose_lease(&mut self, now: Now, id: LeaseId, why: Loss) -> (u32, Vec<u32>) {
+        let Some(mut lease) = self.leases.remove(&id) else { return (0, vec![]) };
         if !lease.active {
             self.leases.insert(id, lease);
-            return vec![];
+            return (0, vec![]);
         }
         self.deactivate(id, &lease);
         lease.active = false;
         lease.overdue_seq = Some(self.next_overdue_seq);
         self.overdue.insert(self.next_overdue_seq, id);
         self.next_overdue_seq += 1;
-        let items = lease.items.clone();
+        let (generation, items) = (lease.generation, lease.items.clone());
         let loser = self.name_digest(&lease.worker);
-        if let Some(g) = self.generation.as_mut() {
+        if let Some(g) = open_generation(&mut self.generations, generation) {
             for &i in &items {
                 g.lost_by[i as usize] = Some(loser);
             }
         }
         self.overdue_items += items.len();
         self.leases.insert(id, lease);
-        // Overdue leases are kept within a budget of twice the generation's candidates.
-        let budget = 2 * self.generation.as_ref().map_or(0, |g| g.items.len());
+        // Overdue leases are kept within a budget of twice the open generations' candidates.
+        let budget = 2 * self.open_work().0;
         while self.overdue_items > budget {
             let Some((_, old)) = self.overdue.pop_first() else { break };
             if let Some(l) = self.leases.get_mut(&old) {
@@ -97,8 +98,8 @@ impl Dispatcher {
             }
             self.close_lease(old);
         }
-        self.requeue(now, &items, why);
-        items
+        self.requeue(now, generation, &items, why);
+        (generation, items)
     }
 
     /// Checks a batch of results against its lease and records what is new; the lease is closed
@@ -134,7 +135,7 @@ impl Dispatcher {
         let on_time = now <= lease.deadline;
         let issued = lease.issued;
         let lease = self.close_lease(id).expect("looked up above");
-        let Some(generation) = self.generation.as_ref().map(|g| g.number) else { return id };
+        let generation = lease.generation;
         let mut items: Vec<u32> = lease.items.clone();
         items.sort_unstable();
         let mut returned = vec![false; items.len()];
@@ -163,7 +164,11 @@ impl Dispatcher {
             let source = Source::Lease { lease: id, worker: lease.worker.clone() };
             let bits = digest(&evaluation);
             if !self.record(now, generation, item.index, evaluation, source) {
-                let first = self.generation.as_ref().map_or(bits, |g| g.digests[item.index as usize]);
+                let first = self
+                    .generations
+                    .iter()
+                    .find(|g| g.number == generation)
+                    .map_or(bits, |g| g.digests[item.index as usize]);
                 if first != bits {
                     self.counters.mismatches += 1;
                     let index = item.index;
@@ -182,7 +187,8 @@ impl Dispatcher {
         }
         complete &= returned.iter().all(|r| *r);
         if was_active {
-            self.after_return(now, sender, Returned { items: &items, returned: &returned, complete, on_time, issued });
+            let returned = Returned { generation, items: &items, returned: &returned, complete, on_time, issued };
+            self.after_return(now, sender, returned);
         }
         id
     }
@@ -249,7 +255,7 @@ impl Dispatcher {
             return;
         }
         let loser = self.name_digest(sender);
-        let Some(g) = self.generation.as_mut() else { return };
+        let Some(g) = open_generation(&mut self.generations, r.generation) else { return };
         for &i in &missing {
             g.lost_by[i as usize] = Some(loser);
         }
@@ -321,29 +327,29 @@ impl Dispatcher {
     }
 
     pub(super) fn make_lease(&mut self, now: Now, worker: &str, acked: Option<LeaseId>) -> Option<LeaseReply> {
-        let g = self.generation.as_ref()?;
         let w = self.workers.get(worker)?;
         if w.leases.len() >= self.settings.max_leases_per_worker {
             return None;
         }
         let per_candidate = w.observed.or(self.run_speed());
-        let size = self.lease_size(w, g.items.len() - g.n_recorded, g.items.len());
+        let (n_items, remaining) = self.open_work();
+        let size = self.lease_size(w, remaining, n_items);
         let excluded = (self.activity.len() > 1).then(|| self.name_digest(worker));
         // Candidates that lost a worker go to workers with a track record while one is around.
         let deaths_allowed = w.record || !self.record_holder_around(now);
-        let mut picked = self.take_pending(now, size, excluded, deaths_allowed);
+        let (mut generation, mut picked) = self.take_pending(now, size, excluded, deaths_allowed);
         let mut copy_of = None;
         if picked.is_empty()
-            && let Some((original, items)) = self.late_copies(now, worker)
+            && let Some((original, of_generation, items)) = self.late_copies(now, worker)
         {
             self.counters.speculated += items.len() as u64;
             copy_of = Some(original);
-            picked = items;
+            (generation, picked) = (of_generation, items);
         }
         if picked.is_empty() {
             return None;
         }
-        let g = self.generation.as_mut()?;
+        let g = open_generation(&mut self.generations, generation)?;
         for &i in &picked {
             g.holders[i as usize] += 1;
         }
@@ -365,6 +371,7 @@ impl Dispatcher {
         }
         let lease = Lease {
             worker: worker.into(),
+            generation,
             items: picked,
             issued: now,
             deadline,
@@ -379,79 +386,47 @@ impl Dispatcher {
         Some(LeaseReply { acked, lease: id, items })
     }
 
-    /// Up to `size` candidates from the front of the queue, skipping what was recorded or leased
-    /// since it was queued, and, within a few: what the `excluded` worker lost last; unless
-    /// `deaths_allowed`, candidates whose lease died with a worker, for the first `hold` after they
-    /// were queued (so that the two rules together cannot keep a candidate from everyone).
+    /// Up to `size` candidates of one generation, from the oldest open generation that has some
+    /// to give, and that generation's number.
     pub(super) fn take_pending(
         &mut self,
         now: Now,
         size: usize,
         excluded: Option<u64>,
         deaths_allowed: bool,
-    ) -> Vec<u32> {
+    ) -> (u32, Vec<u32>) {
         let hold = self.settings.hold;
-        let Some(g) = self.generation.as_mut() else { return vec![] };
-        let mut picked = Vec::with_capacity(size.min(g.pending.len()));
-        let mut skipped = Vec::new();
-        while let Some(&i) = g.pending.front() {
-            let k = i as usize;
-            if g.recorded[k] || g.holders[k] > 0 {
-                g.pending.pop_front();
-                g.in_pending[k] = false;
-                continue;
+        for g in self.generations.iter_mut() {
+            let picked = take_from(g, now, hold, size, excluded, deaths_allowed);
+            if !picked.is_empty() {
+                return (g.number, picked);
             }
-            if picked.len() == size {
-                break;
-            }
-            let refused = (excluded.is_some() && g.lost_by[k] == excluded)
-                || (g.deaths[k] > 0 && !deaths_allowed && now.saturating_sub(g.queued_at[k]) < hold);
-            if refused {
-                if skipped.len() >= 64 {
-                    break;
-                }
-                skipped.push(g.pending.pop_front().expect("front"));
-                continue;
-            }
-            // A candidate whose lease died with its worker goes out alone: if it kills workers,
-            // it kills no other candidate's lease.
-            if g.deaths[k] > 0 {
-                if picked.is_empty() {
-                    picked.push(i);
-                    g.pending.pop_front();
-                    g.in_pending[k] = false;
-                }
-                break;
-            }
-            picked.push(i);
-            g.pending.pop_front();
-            g.in_pending[k] = false;
         }
-        for i in skipped.into_iter().rev() {
-            g.pending.push_front(i);
-        }
-        picked
+        (0, vec![])
     }
-
     /// At the tail of a generation (nothing queued), candidates of another worker's late lease
     /// (a straggler, a hung worker, a hoarder) for this idle one, and the lease they copy: the
     /// first result wins, so a generation never waits for a deadline while a worker is free. A
     /// lease is late once `speculate_after` and three times its expected time (at the fastest
     /// worker's speed) have passed; each candidate is copied once, never to a worker on probation.
     /// Leases with nothing left to copy are dropped from the scan as they are met.
-    pub(super) fn late_copies(&mut self, now: Now, worker: &str) -> Option<(LeaseId, Vec<u32>)> {
+    pub(super) fn late_copies(&mut self, now: Now, worker: &str) -> Option<(LeaseId, u32, Vec<u32>)> {
         let w = self.workers.get(worker)?;
         if w.probation || w.leases.len() >= self.settings.max_leases_per_worker {
             return None;
         }
         let per = self.run_speed().unwrap_or(0.0);
-        let g = self.generation.as_ref()?;
+        let n_items = self.open_work().0;
         let (mut exhausted, mut found, mut looked_at) = (Vec::new(), None, 0);
         for &(issued, id) in &self.copyable {
             if now.saturating_sub(issued) < self.settings.speculate_after || looked_at == 64 {
                 break;
             }
             let Some(lease) = self.leases.get(&id) else {
+                exhausted.push((issued, id));
+                continue;
+            };
+            let Some(g) = self.generations.iter().find(|g| g.number == lease.generation) else {
                 exhausted.push((issued, id));
                 continue;
             };
@@ -470,8 +445,8 @@ impl Dispatcher {
             if &*lease.worker == worker || now.saturating_sub(issued) < expected {
                 continue;
             }
-            let size = self.lease_size(w, late.len(), g.items.len());
-            found = Some((id, late.into_iter().take(size).collect()));
+            let size = self.lease_size(w, late.len(), n_items);
+            found = Some((id, lease.generation, late.into_iter().take(size).collect()));
             break;
         }
         for key in exhausted {
@@ -479,4 +454,57 @@ impl Dispatcher {
         }
         found
     }
+}
+
+/// Up to `size` candidates from the front of a generation's queue, skipping what was recorded or
+/// leased since it was queued, and, within a few: what the `excluded` worker lost last; unless
+/// `deaths_allowed`, candidates whose lease died with a worker, for the first `hold` after they
+/// were queued (so that the two rules together cannot keep a candidate from everyone).
+fn take_from(
+    g: &mut Generation,
+    now: Now,
+    hold: Duration,
+    size: usize,
+    excluded: Option<u64>,
+    deaths_allowed: bool,
+) -> Vec<u32> {
+    let mut picked = Vec::with_capacity(size.min(g.pending.len()));
+    let mut skipped = Vec::new();
+    while let Some(&i) = g.pending.front() {
+        let k = i as usize;
+        if g.recorded[k] || g.holders[k] > 0 {
+            g.pending.pop_front();
+            g.in_pending[k] = false;
+            continue;
+        }
+        if picked.len() == size {
+            break;
+        }
+        let refused = (excluded.is_some() && g.lost_by[k] == excluded)
+            || (g.deaths[k] > 0 && !deaths_allowed && now.saturating_sub(g.queued_at[k]) < hold);
+        if refused {
+            if skipped.len() >= 64 {
+                break;
+            }
+            skipped.push(g.pending.pop_front().expect("front"));
+            continue;
+        }
+        // A candidate whose lease died with its worker goes out alone: if it kills workers,
+        // it kills no other candidate's lease.
+        if g.deaths[k] > 0 {
+            if picked.is_empty() {
+                picked.push(i);
+                g.pending.pop_front();
+                g.in_pending[k] = false;
+            }
+            break;
+        }
+        picked.push(i);
+        g.pending.pop_front();
+        g.in_pending[k] = false;
+    }
+    for i in skipped.into_iter().rev() {
+        g.pending.push_front(i);
+    }
+    picked
 }

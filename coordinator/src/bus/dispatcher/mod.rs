@@ -8,6 +8,7 @@
 //! of random interleavings of honest and hostile workers by `tests/dispatcher_model.rs`):
 //! - each candidate of a generation is recorded exactly once, and only from a lease that
 //!   contained it and was issued to the worker handing it in (lease ids are 128 random bits);
+//!   several generations may be open at once (a pipelined run), each lease within one;
 //! - every pull is answered exactly once: a lease, `Wait`, `Done`, or an error;
 //! - a generation completes while one honest worker lives: candidates of a lease go back to the
 //!   queue when its worker vanishes, its deadline passes, it is handed back without them, or the
@@ -68,6 +69,8 @@ enum Departure {
 
 struct Lease {
     worker: Box<str>,
+    /// The generation its items belong to.
+    generation: u32,
     items: Vec<u32>,
     issued: Now,
     deadline: Now,
@@ -177,9 +180,10 @@ pub struct Dispatcher {
     shape: ProblemShape,
     settings: DispatchSettings,
     ids: ChaCha20Rng,
-    generation: Option<Generation>,
+    /// Open generations, oldest first: one, or up to [`MAX_OPEN_GENERATIONS`] when pipelined.
+    generations: VecDeque<Generation>,
     finished_at: Option<Now>,
-    /// Open leases of the current generation (active and overdue).
+    /// Open leases of the open generations (active and overdue).
     leases: HashMap<LeaseId, Lease>,
     /// Active leases by deadline.
     deadlines: BTreeSet<(Now, LeaseId)>,
@@ -201,8 +205,9 @@ pub struct Dispatcher {
     held: BTreeMap<(Now, PullId), HeldPull>,
     /// Pulls of names whose token has not been seen (yet).
     tokenless: BTreeMap<(Now, PullId), HeldPull>,
-    /// Workers gone while we had lost the router: maybe only the router restarted.
-    suspects: HashMap<Box<str>, (Now, Vec<u32>)>,
+    /// Workers gone while we had lost the router: maybe only the router restarted. Their
+    /// candidates as (generation, index).
+    suspects: HashMap<Box<str>, (Now, Vec<Held>)>,
     /// The workers' measured wall times per candidate (as `f64` bits, which order like the
     /// numbers for these non-negative values), with how many workers have each: the fastest sets
     /// what a lease is expected to take when its own worker is unmeasured. A slow worker, honest or
@@ -229,6 +234,17 @@ pub struct Dispatcher {
     records: Vec<Action>,
 }
 
+/// A candidate as (generation, index).
+type Held = (u32, u32);
+
+/// Generations open at once, at most (a pipeline of 8 keeps 9 open): beyond, the oldest closes.
+const MAX_OPEN_GENERATIONS: usize = 16;
+
+/// The open generation `number`, if any.
+fn open_generation(generations: &mut VecDeque<Generation>, number: u32) -> Option<&mut Generation> {
+    generations.iter_mut().find(|g| g.number == number)
+}
+
 /// Lease ids are drawn from a ChaCha20 stream the adapter seeds from the OS.
 fn next_id(ids: &mut ChaCha20Rng) -> LeaseId {
     LeaseId(((ids.next_u64() as u128) << 64) | ids.next_u64() as u128)
@@ -251,7 +267,7 @@ impl Dispatcher {
             shape,
             settings,
             ids,
-            generation: None,
+            generations: VecDeque::new(),
             finished_at: None,
             leases: HashMap::new(),
             deadlines: BTreeSet::new(),
@@ -285,6 +301,11 @@ impl Dispatcher {
         }
     }
 
+    /// Candidates of the open generations, and how many of them still lack a result.
+    fn open_work(&self) -> (usize, usize) {
+        self.generations.iter().fold((0, 0), |(n, left), g| (n + g.items.len(), left + g.items.len() - g.n_recorded))
+    }
+
     pub fn counters(&self) -> &BusCounters {
         &self.counters
     }
@@ -303,7 +324,7 @@ impl Dispatcher {
             held_pulls: self.held.len(),
             tokenless_pulls: self.tokenless.len(),
             active_workers: self.activity.len(),
-            pending: self.generation.as_ref().map_or(0, |g| g.pending.len()),
+            pending: self.generations.iter().map(|g| g.pending.len()).sum(),
         }
     }
 
@@ -321,7 +342,9 @@ impl Dispatcher {
             Event::Pull { pull, message } => self.on_pull(now, pull, message, out),
             Event::WorkerAppeared { name } => self.on_appeared(now, name, out),
             Event::WorkerVanished { name, router_lost } => self.on_vanished(now, &name, router_lost, out),
-            Event::Generation { generation, items } => self.start_generation(now, generation, items, out),
+            Event::Generation { generation, items, oldest } => {
+                self.start_generation(now, generation, items, oldest, out)
+            }
             Event::Finish => self.finish(now, out),
             Event::Tick => self.on_tick(now, out),
         }

@@ -131,7 +131,7 @@ impl Dispatcher {
                 break;
             }
             let worker = self.leases.get(&id).map(|l| l.worker.clone());
-            let items = self.lose_lease(now, id, Loss::Deadline);
+            let (_, items) = self.lose_lease(now, id, Loss::Deadline);
             if let Some(worker) = worker {
                 if let Some(w) = self.workers.get_mut(&worker) {
                     w.probation = true;
@@ -148,11 +148,11 @@ impl Dispatcher {
             self.suspects.iter().filter(|(_, (t, _))| now.saturating_sub(*t) > grace).map(|(w, _)| w.clone()).collect();
         for name in judged {
             let (_, items) = self.suspects.remove(&name).expect("listed above");
-            if let Some(g) = self.generation.as_mut() {
-                for &i in &items {
-                    if !g.recorded[i as usize] {
-                        g.deaths[i as usize] += 1;
-                    }
+            for (generation, i) in items {
+                if let Some(g) = open_generation(&mut self.generations, generation)
+                    && !g.recorded[i as usize]
+                {
+                    g.deaths[i as usize] += 1;
                 }
             }
         }
@@ -195,12 +195,11 @@ impl Dispatcher {
             self.activity.pop_first();
         }
         self.summarise_workers(now);
-        let waiting = self.generation.as_ref().is_some_and(|g| !g.is_complete());
-        if waiting
+        let left = self.open_work().1;
+        if left > 0
             && self.workers.is_empty()
             && self.last_idle_log.is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(10))
         {
-            let left = self.generation.as_ref().map_or(0, |g| g.items.len() - g.n_recorded);
             let run = &self.run;
             self.out_log.push(LogLine {
                 level: Level::Info,
@@ -216,13 +215,9 @@ impl Dispatcher {
         // Work is queued, or a late lease could be copied.
         let has_work = |d: &Self| {
             d.finished_at.is_none()
-                && d.generation.as_ref().is_some_and(|g| {
-                    !g.is_complete()
-                        && (!g.pending.is_empty()
-                            || d.copyable
-                                .first()
-                                .is_some_and(|(t, _)| now.saturating_sub(*t) >= d.settings.speculate_after))
-                })
+                && d.generations.iter().any(|g| !g.is_complete())
+                && (d.generations.iter().any(|g| !g.is_complete() && !g.pending.is_empty())
+                    || d.copyable.first().is_some_and(|(t, _)| now.saturating_sub(*t) >= d.settings.speculate_after))
         };
         if !has_work(self) {
             return;

@@ -113,8 +113,10 @@ pub enum Event {
     WorkerAppeared { name: String },
     /// A worker's token vanished; `router_lost` when this coordinator had lost its router then.
     WorkerVanished { name: String, router_lost: bool },
-    /// The run loop hands out a generation's candidates.
-    Generation { generation: u32, items: Vec<WorkItem> },
+    /// The run loop hands out a generation's candidates. Generations before `oldest` survived:
+    /// their leases close (late results are counted, not recorded). Standard NSGA-II has
+    /// `oldest == generation`; a pipelined run keeps several generations open.
+    Generation { generation: u32, items: Vec<WorkItem>, oldest: u32 },
     /// The run is over.
     Finish,
     /// Time passed.

@@ -183,7 +183,8 @@ impl Dispatcher {
         let mut lost = Vec::new();
         for id in worker.leases {
             // The worker entry is gone, so `deactivate` only has the candidates' counts to fix.
-            lost.extend(self.lose_lease(now, id, why));
+            let (generation, items) = self.lose_lease(now, id, why);
+            lost.extend(items.into_iter().map(|i| (generation, i)));
         }
         if !lost.is_empty() {
             let n = lost.len();

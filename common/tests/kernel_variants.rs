@@ -1,0 +1,85 @@
+//! The RK4 kernel gives the same bits on every vector unit this CPU has (AVX-512, AVX2, portable)
+//! and in every batch position: 1,000 random designs of each law, with and without the comfort
+//! metrics. Workers on unlike CPUs therefore return identical results.
+
+use common::design::{DesignSpace, SuspensionKind};
+use common::simulate::cpu::{SimdVariant, current, with_variant};
+use common::simulate::{Response, Scenario, simulate_batch};
+
+/// A design vector's worth of uniform numbers in [0, 1) (splitmix64: no dependency, any seed).
+fn uniforms(state: &mut u64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|_| {
+            *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = *state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        })
+        .collect()
+}
+
+/// Every number of a response, as bits (NaN included).
+fn bits(r: &Response) -> Vec<u64> {
+    r.peaks.iter().chain(r.sums.iter().flatten()).map(|v| v.to_bits()).chain([r.samples as u64]).collect()
+}
+
+/// One law: every variant against the portable one, then the widest in other batch positions.
+fn same_bits_everywhere(kind: SuspensionKind, seed: u64) {
+    let variants = SimdVariant::available();
+    assert!(variants.contains(&SimdVariant::Portable));
+    eprintln!("variants on this CPU: {:?}", variants.iter().map(|v| v.name()).collect::<Vec<_>>());
+    let mut state = seed;
+    {
+        let space = DesignSpace::paper(kind);
+        let designs: Vec<_> = (0..1000)
+            .map(|_| {
+                let u = uniforms(&mut state, space.variables().len());
+                let x: Vec<f64> =
+                    space.variables().iter().zip(u).map(|(v, u)| v.lower + u * (v.upper - v.lower)).collect();
+                space.decode(&x)
+            })
+            .collect();
+        for comfort in [false, true] {
+            let prepared = Scenario::default().prepare().expect("the default scenario").with_comfort(comfort);
+            let reference: Vec<Vec<u64>> = with_variant(SimdVariant::Portable, || {
+                simulate_batch(&prepared, kind, &designs).iter().map(bits).collect()
+            });
+            assert_eq!(reference.len(), designs.len());
+            for &variant in variants.iter().filter(|v| **v != SimdVariant::Portable) {
+                let got: Vec<Vec<u64>> = with_variant(variant, || {
+                    assert_eq!(current(), variant, "the kernel runs the forced variant");
+                    simulate_batch(&prepared, kind, &designs).iter().map(bits).collect()
+                });
+                let differing = got.iter().zip(&reference).filter(|(a, b)| a != b).count();
+                assert_eq!(differing, 0, "{kind}, comfort {comfort}: {} differs from portable", variant.name());
+            }
+            // Another batch position for every design: reversed, and shifted by three lanes.
+            let widest = variants[0];
+            let mut shifted = designs.clone();
+            shifted.reverse();
+            shifted.rotate_left(3);
+            let got: Vec<Vec<u64>> =
+                with_variant(widest, || simulate_batch(&prepared, kind, &shifted).iter().map(bits).collect());
+            let mut expected = reference.clone();
+            expected.reverse();
+            expected.rotate_left(3);
+            assert!(got == expected, "{kind}, comfort {comfort}: a design's bits depend on its batch position");
+        }
+    }
+}
+
+#[test]
+fn passive_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
+    same_bits_everywhere(SuspensionKind::Passive, 2026);
+}
+
+#[test]
+fn active_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
+    same_bits_everywhere(SuspensionKind::Active, 2027);
+}
+
+#[test]
+fn semi_active_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
+    same_bits_everywhere(SuspensionKind::SemiActive, 2028);
+}
