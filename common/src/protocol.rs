@@ -13,7 +13,7 @@ use crate::problems::{Evaluation, ProblemSpec};
 /// Marks our messages ("SUSP"); bytes that do not start with it are not ours.
 pub const MAGIC: u32 = 0x5355_5350;
 /// Bumped on any incompatible change of a message (2: random 128-bit lease ids, bounded fields).
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 /// No message is decoded from more bytes than this; Zenoh's own receive limit is set just above
 /// it on both ends ([`ZENOH_MAX_MESSAGE_BYTES`]), so larger messages are dropped before they are
 /// reassembled.
@@ -365,7 +365,9 @@ mod tests {
         let other_version = bincode::serde::encode_to_vec((MAGIC, 99u32, &samples()[2]), config()).unwrap();
         let err = decode(&other_version).unwrap_err();
         assert_eq!(err.kind(), "version");
-        assert!(err.to_string().contains("version 99") && err.to_string().contains("version 2"));
+        assert!(
+            err.to_string().contains("version 99") && err.to_string().contains(&format!("version {PROTOCOL_VERSION}"))
+        );
         for m in samples() {
             let bytes = encode(&m);
             for cut in [bytes.len() - 1, bytes.len() / 2, 6.min(bytes.len() - 1)] {

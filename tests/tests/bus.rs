@@ -179,10 +179,10 @@ async fn rogue_requests(port: u16, run: &str) -> Vec<String> {
         seconds_per_candidate: 0.0,
         results: None,
     }));
-    // The same request as another protocol version would write it: version field 3.
+    // The same request as another protocol version would write it: the next version.
     let mut other_version = pull.clone();
     assert_eq!(other_version[5], protocol::PROTOCOL_VERSION as u8);
-    other_version[5] = 3;
+    other_version[5] = protocol::PROTOCOL_VERSION as u8 + 1;
     let payloads: Vec<Vec<u8>> = vec![
         b"random bytes that are not a message".to_vec(),
         pull[..pull.len() / 2].to_vec(),
@@ -229,7 +229,9 @@ fn bad_messages_and_other_versions_are_refused_and_the_run_is_unaffected() {
         tokio::time::timeout(Duration::from_secs(60), rogue_requests(port, &run)).await.expect("rogue client in time")
     });
     let joined = answers.join("\n");
-    assert!(joined.contains("refused: this worker speaks protocol version 3, the coordinator version 2"), "{joined}");
+    let (theirs, ours) = (common::protocol::PROTOCOL_VERSION + 1, common::protocol::PROTOCOL_VERSION);
+    let refusal = format!("refused: this worker speaks protocol version {theirs}, the coordinator version {ours}");
+    assert!(joined.contains(&refusal), "{joined}");
     assert!(joined.contains("refused: the worker's problem differs"), "{joined}");
     assert!(joined.contains("bad request"), "{joined}");
     // A real worker then serves the run to its end, unaffected.

@@ -390,7 +390,7 @@ fn fake_runs_aborting_problems_and_other_versions_are_skipped_and_workers_serve_
     // Three fake runs: one whose problem aborts the evaluating process, one of another protocol
     // version, one with a token and nothing behind it.
     let fake = |n: u8| format!("{:032x}", 0xbad0 + n as u128);
-    let aborting = ProblemSpec::Diagnostic(Diagnostic { n_vars: 2, busy_us: 0.0, abort_below: Some(2.0) });
+    let aborting = ProblemSpec::Diagnostic(Diagnostic { abort_below: Some(2.0), ..Diagnostic::default() });
     let meta = |run: &str, problem: ProblemSpec| {
         protocol::encode(&Message::Meta(RunMeta {
             run: run.into(),

@@ -58,7 +58,7 @@ impl Client {
     /// Acts as a coordinator of a fake run whose problem aborts the evaluating process, and puts
     /// a forged status on every run's status key. The declarations are returned to keep them.
     fn impersonate_a_coordinator(&self, real_run: &str) -> impl Sized {
-        let problem = ProblemSpec::Diagnostic(Diagnostic { n_vars: 2, busy_us: 0.0, abort_below: Some(2.0) });
+        let problem = ProblemSpec::Diagnostic(Diagnostic { abort_below: Some(2.0), ..Diagnostic::default() });
         let meta = protocol::encode(&Message::Meta(RunMeta {
             run: FAKE_RUN.into(),
             problem_digest: protocol::problem_digest(&problem),

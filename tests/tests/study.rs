@@ -104,13 +104,27 @@ fn slow_args(out: &std::path::Path) -> Vec<String> {
 
 #[test]
 fn a_run_killed_with_sigkill_resumes_to_the_identical_front() {
-    let dir = scratch("resume");
+    killed_and_resumed("resume", &[]);
+}
+
+#[test]
+fn a_pipelined_run_killed_with_sigkill_resumes_to_the_identical_front() {
+    // Its checkpoints hold generations in flight, some of their results already in.
+    killed_and_resumed("resume-pipelined", &["--pipeline", "2"]);
+}
+
+/// A run with `extra` flags, SIGKILLed after its first checkpoint and resumed, gives the front of
+/// the same run uninterrupted.
+fn killed_and_resumed(name: &str, extra: &[&str]) {
+    let dir = scratch(name);
     let reference = dir.join("reference");
-    let args = slow_args(&reference);
+    let mut args = slow_args(&reference);
+    args.extend(extra.iter().map(|s| s.to_string()));
     coordinator_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
     let out = dir.join("out");
     let ckpt = dir.join("ckpt");
     let mut args = slow_args(&out);
+    args.extend(extra.iter().map(|s| s.to_string()));
     args.extend(["--checkpoint".to_string(), ckpt.to_str().unwrap().to_string()]);
     let mut run = Proc::spawn("coordinator", &args.iter().map(String::as_str).collect::<Vec<_>>(), &dir, "first");
     let deadline = std::time::Instant::now() + LONG;

@@ -14,13 +14,16 @@ pub struct Diagnostic {
     pub n_vars: usize,
     /// CPU time burnt per evaluation, microseconds.
     pub busy_us: f64,
+    /// Wall time per evaluation spent waiting, not computing, microseconds: it stands in for the
+    /// compute of a machine of its own, so that one machine can show how many workers scale.
+    pub wait_us: f64,
     /// Abort the evaluating process when x1 is below this value.
     pub abort_below: Option<f64>,
 }
 
 impl Default for Diagnostic {
     fn default() -> Self {
-        Self { n_vars: 2, busy_us: 0.0, abort_below: None }
+        Self { n_vars: 2, busy_us: 0.0, wait_us: 0.0, abort_below: None }
     }
 }
 
@@ -59,6 +62,10 @@ impl Problem for Diagnostic {
                     while std::time::Instant::now() < until {
                         std::hint::spin_loop();
                     }
+                }
+                if self.wait_us > 0.0 {
+                    let wait_us = self.wait_us.min(super::budget::MAX_DIAGNOSTIC_BUSY_US);
+                    std::thread::sleep(std::time::Duration::from_secs_f64(wait_us * 1e-6));
                 }
                 finite_scores(vec![x[0], 1.0 - x[0] + x[1]], vec![])
             })

@@ -49,7 +49,7 @@ pub mod budget {
     pub const MAX_OBJECTIVES: usize = 32;
     /// Variables of the diagnostic problem.
     pub const MAX_DIAGNOSTIC_VARS: usize = 10_000;
-    /// CPU time per evaluation of the diagnostic problem, microseconds.
+    /// CPU time (and wait) per evaluation of the diagnostic problem, microseconds.
     pub const MAX_DIAGNOSTIC_BUSY_US: f64 = 1e6;
 }
 
@@ -78,7 +78,7 @@ pub enum ProblemError {
     TooManyObjectives,
     #[error("{0} diagnostic variables is over {max}", max = budget::MAX_DIAGNOSTIC_VARS)]
     TooManyDiagnosticVariables(usize),
-    #[error("diagnostic busy time {0} us is not within 0..=1e6")]
+    #[error("diagnostic busy or wait time {0} us is not within 0..=1e6")]
     DiagnosticBusyTime(f64),
 }
 
@@ -91,8 +91,10 @@ impl ProblemSpec {
                 if d.n_vars > budget::MAX_DIAGNOSTIC_VARS {
                     return Err(ProblemError::TooManyDiagnosticVariables(d.n_vars));
                 }
-                if !(d.busy_us.is_finite() && (0.0..=budget::MAX_DIAGNOSTIC_BUSY_US).contains(&d.busy_us)) {
-                    return Err(ProblemError::DiagnosticBusyTime(d.busy_us));
+                for time in [d.busy_us, d.wait_us] {
+                    if !(time.is_finite() && (0.0..=budget::MAX_DIAGNOSTIC_BUSY_US).contains(&time)) {
+                        return Err(ProblemError::DiagnosticBusyTime(time));
+                    }
                 }
                 Ok(())
             }

@@ -362,7 +362,7 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
         zenoh_eval.finish();
         Ok((bus_times, direct_times))
     };
-    let zero_cost = ProblemSpec::Diagnostic(Diagnostic { n_vars: 2, busy_us: 0.0, abort_below: None });
+    let zero_cost = ProblemSpec::Diagnostic(Diagnostic { n_vars: 2, busy_us: 0.0, wait_us: 0.0, abort_below: None });
     println!("bus: coordinator and router in this process, one worker process with 1 thread, loopback TCP");
     println!("| case | bus | direct, 1 thread | target |");
     println!("|---|---|---|---|");

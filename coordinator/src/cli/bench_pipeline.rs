@@ -1,8 +1,8 @@
 //! `coordinator bench --part pipeline`: what breeding generations ahead (`--pipeline N`) costs in
 //! quality at equal evaluations. Each problem runs with five seeds in the default mode and
 //! pipelined, on this process's threads (the front does not depend on where evaluation happens);
-//! the table gives the hypervolume of each pipelined final front as a fraction of the default
-//! mode's with the same seed (mean and worst over the seeds).
+//! the table gives the mean hypervolume of the pipelined final fronts as a fraction of the
+//! default mode's, and the worst seed's ratio.
 
 use std::sync::Arc;
 
@@ -27,7 +27,8 @@ struct Case {
 }
 
 fn cases() -> Vec<Case> {
-    let benchmark = |name, b| Case { name, spec: ProblemSpec::Benchmark(b), pop_size: 100, generations: 100 };
+    // The budget of the README's quality table (pop 100, 250 generations).
+    let benchmark = |name, b| Case { name, spec: ProblemSpec::Benchmark(b), pop_size: 100, generations: 250 };
     vec![
         benchmark("ZDT1", Benchmark::Zdt1),
         benchmark("ZDT2", Benchmark::Zdt2),
@@ -53,7 +54,7 @@ fn front(
 pub(super) fn bench_pipeline() -> Result<()> {
     println!(
         "pipeline quality: hypervolume of the final front with --pipeline N as a fraction of the default mode's, \
-         same seed and evaluations; mean (worst) over seeds {SEEDS:?}"
+         same evaluations: mean over seeds {SEEDS:?} (worst seed)"
     );
     let header: Vec<String> = PIPELINES.iter().map(|p| format!("--pipeline {p}")).collect();
     println!("| problem | evaluations | {} |", header.join(" | "));
@@ -82,9 +83,10 @@ pub(super) fn bench_pipeline() -> Result<()> {
         let hv = |f: &[Vec<f64>]| hypervolume(&normalise(f, &ideal, &nadir), &reference);
         let mut cells = Vec::new();
         for m in 1..=PIPELINES.len() {
-            let ratios: Vec<f64> = fronts.iter().map(|of_seed| hv(&of_seed[m]) / hv(&of_seed[0]).max(1e-300)).collect();
-            let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
-            let worst = ratios.iter().copied().fold(f64::INFINITY, f64::min);
+            let (pipelined, standard): (Vec<f64>, Vec<f64>) =
+                fronts.iter().map(|of_seed| (hv(&of_seed[m]), hv(&of_seed[0]))).unzip();
+            let mean = pipelined.iter().sum::<f64>() / standard.iter().sum::<f64>().max(1e-300);
+            let worst = pipelined.iter().zip(&standard).map(|(p, s)| p / s.max(1e-300)).fold(f64::INFINITY, f64::min);
             cells.push(format!("{mean:.4} ({worst:.4})"));
         }
         println!("| {} | {} | {} |", case.name, case.pop_size * case.generations, cells.join(" | "));

@@ -98,6 +98,9 @@ pub struct RunArgs {
     /// Diagnostic problem: CPU time per evaluation, microseconds.
     #[arg(long, hide = true)]
     diagnostic_busy_us: Option<f64>,
+    /// Diagnostic problem: wall time per evaluation spent waiting (a remote machine's compute), us.
+    #[arg(long, hide = true)]
+    diagnostic_wait_us: Option<f64>,
     /// Diagnostic problem: the evaluating process aborts on designs with x1 below this.
     #[arg(long, hide = true)]
     diagnostic_abort_below: Option<f64>,
@@ -138,6 +141,7 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
     c.transport = args.transport.over(&c.transport);
     set(&mut c.diagnostic.n_vars, args.diagnostic_vars);
     set(&mut c.diagnostic.busy_us, args.diagnostic_busy_us);
+    set(&mut c.diagnostic.wait_us, args.diagnostic_wait_us);
     if args.diagnostic_abort_below.is_some() {
         c.diagnostic.abort_below = args.diagnostic_abort_below;
     }
