@@ -209,9 +209,11 @@ pub(crate) async fn serve_run(
                 PullDone { sent, carried, answer, warning }
             });
         }
-        // Without a pull out, wake when the next one is allowed (if one is wanted).
+        // Wake when the next pull is allowed, if one is wanted and none stops it.
         let at_hand = queued.len() + usize::from(evaluating.is_some());
-        let wake = if pulls.is_empty() && (at_hand < prefetch.depth() || unacked.iter().any(|u| !u.carried)) {
+        let uncarried = unacked.iter().any(|u| !u.carried);
+        let wanted = (uncarried && pulls.len() < 2) || (pulls.is_empty() && at_hand < prefetch.depth());
+        let wake = if wanted {
             quiet_until.saturating_duration_since(Instant::now())
         } else {
             Duration::from_secs(3600)
