@@ -6,7 +6,7 @@ mod support;
 use std::time::Duration;
 
 use common::problems::{Evaluation, Scores};
-use common::protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, limits};
+use common::protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, WorkItem, limits};
 use coordinator::bus::dispatcher::{Action, DispatchSettings, Event, Source};
 use support::*;
 
@@ -46,6 +46,42 @@ fn an_honest_worker_completes_generations_and_each_candidate_is_recorded_once() 
     assert!(h.d.counters().refused.is_empty(), "{:?}", h.d.counters().refused);
     for r in &h.records {
         assert!(matches!(&r.source, Source::Lease { worker, .. } if **worker == name("w1")));
+    }
+}
+
+#[test]
+fn a_generation_handed_out_in_part_records_its_candidates_by_index_and_refuses_the_others() {
+    // After a resume, a pipelined generation is handed out without the candidates that have
+    // results: indices 10 to 15 of generation 5, and the earlier ones again open beside it.
+    let mut h = Harness::new(DispatchSettings::default());
+    h.appear("w1");
+    let part: Vec<WorkItem> = items(5, 16).into_iter().filter(|i| i.index >= 10).collect();
+    h.handle(Event::Generation { generation: 5, items: part, oldest: 5 });
+    h.handle(Event::Generation { generation: 6, items: items(6, 4)[1..].to_vec(), oldest: 5 });
+    let lease = h.pull_lease(request("w1", None)).expect("lease");
+    assert!(lease.items.iter().all(|i| i.generation == 5 && i.index >= 10), "{:?}", lease.items);
+    // Forged results for candidates of generation 5 that were not handed out are refused.
+    let mut forged = results(lease.lease, &lease.items);
+    forged.items.extend(results(lease.lease, &items(5, 3)).items);
+    h.pull(request("w1", Some(forged)));
+    assert_eq!(h.refused("not-in-lease"), 3);
+    for _ in 0..100 {
+        if h.recorded_indices(5).len() == 6 && h.recorded_indices(6).len() == 3 {
+            break;
+        }
+        let pull = h.pull(request("w1", None));
+        match h.lease_of(pull) {
+            Some(l) => {
+                h.pull(request("w1", Some(results(l.lease, &l.items))));
+            }
+            None => h.advance(ms(1100)),
+        }
+    }
+    assert_eq!(h.recorded_indices(5), (10..16).collect::<Vec<_>>());
+    assert_eq!(h.recorded_indices(6), vec![1, 2, 3]);
+    for r in &h.records {
+        let x = vec![r.generation as f64, r.index as f64 / 1000.0];
+        assert_eq!(r.evaluation, honest(&WorkItem { generation: r.generation, index: r.index, x }), "{r:?}");
     }
 }
 

@@ -213,11 +213,8 @@ pub(crate) async fn serve_run(
         let at_hand = queued.len() + usize::from(evaluating.is_some());
         let uncarried = unacked.iter().any(|u| !u.carried);
         let wanted = (uncarried && pulls.len() < 2) || (pulls.is_empty() && at_hand < prefetch.depth());
-        let wake = if wanted {
-            quiet_until.saturating_duration_since(Instant::now())
-        } else {
-            Duration::from_secs(3600)
-        };
+        let wake =
+            if wanted { quiet_until.saturating_duration_since(Instant::now()) } else { Duration::from_secs(3600) };
         tokio::select! {
             _ = shutdown.as_mut() => return Ok(RunEnd::Shutdown),
             done = async { evaluating.as_mut().expect("guarded").await }, if evaluating.is_some() => {

@@ -22,6 +22,19 @@ impl Dispatcher {
         if self.generations.iter().any(|g| g.number >= number) {
             return;
         }
+        // One entry per candidate index (the run loop never repeats one; a repeat is dropped).
+        let mut position = HashMap::with_capacity(items.len());
+        let mut items = items;
+        items.retain(|item| {
+            let next = position.len() as u32;
+            match position.entry(item.index) {
+                std::collections::hash_map::Entry::Vacant(slot) => {
+                    slot.insert(next);
+                    true
+                }
+                std::collections::hash_map::Entry::Occupied(_) => false,
+            }
+        });
         if self.generations.is_empty() {
             self.overdue.clear();
             self.overdue_items = 0;
@@ -33,6 +46,7 @@ impl Dispatcher {
         self.generations.push_back(Generation {
             number,
             items,
+            position,
             recorded: vec![false; n],
             digests: vec![0; n],
             holders: vec![0; n],
@@ -68,7 +82,8 @@ impl Dispatcher {
         for (_, lost) in self.suspects.values_mut() {
             lost.retain(|(g, _)| *g != done.number);
         }
-        self.past = Some((done.number, done.digests));
+        let by_index = done.items.iter().map(|item| item.index).zip(done.digests).collect();
+        self.past = Some((done.number, by_index));
     }
 
     pub(super) fn finish(&mut self, now: Now, out: &mut Vec<Action>) {
@@ -144,22 +159,24 @@ impl Dispatcher {
         }
     }
 
-    /// Records a result unless the candidate has one; returns whether it was recorded.
+    /// Records the result of the candidate at `position` unless it has one; returns whether it
+    /// was recorded. The record names the candidate by its index.
     pub(super) fn record(
         &mut self,
         now: Now,
         generation: u32,
-        index: u32,
+        position: u32,
         evaluation: Evaluation,
         source: Source,
     ) -> bool {
         let Some(g) = open_generation(&mut self.generations, generation) else { return false };
-        let Some(slot) = g.recorded.get_mut(index as usize) else { return false };
+        let Some(slot) = g.recorded.get_mut(position as usize) else { return false };
         if *slot {
             return false;
         }
         *slot = true;
-        g.digests[index as usize] = digest(&evaluation);
+        let index = g.items[position as usize].index;
+        g.digests[position as usize] = digest(&evaluation);
         g.n_recorded += 1;
         g.last_progress = now;
         self.stalled = false;

@@ -140,9 +140,16 @@ impl Dispatcher {
         items.sort_unstable();
         let mut returned = vec![false; items.len()];
         let mut complete = true;
-        for item in batch.items {
-            let position = (item.generation == generation).then(|| items.binary_search(&item.index).ok()).flatten();
-            let Some(p) = position else {
+        // The candidates' positions in their generation (leases hold positions; results name indices).
+        let position_of =
+            |index: u32| self.generations.iter().find(|g| g.number == generation).and_then(|g| g.position_of(index));
+        let positions: Vec<Option<u32>> = batch
+            .items
+            .iter()
+            .map(|item| (item.generation == generation).then(|| position_of(item.index)).flatten())
+            .collect();
+        for (item, position) in batch.items.into_iter().zip(positions) {
+            let Some(p) = position.and_then(|at| items.binary_search(&at).ok()) else {
                 complete = false;
                 self.refused(now, "not-in-lease", 1, || {
                     format!(
@@ -163,12 +170,10 @@ impl Dispatcher {
             returned[p] = true;
             let source = Source::Lease { lease: id, worker: lease.worker.clone() };
             let bits = digest(&evaluation);
-            if !self.record(now, generation, item.index, evaluation, source) {
-                let first = self
-                    .generations
-                    .iter()
-                    .find(|g| g.number == generation)
-                    .map_or(bits, |g| g.digests[item.index as usize]);
+            let at = items[p];
+            if !self.record(now, generation, at, evaluation, source) {
+                let first =
+                    self.generations.iter().find(|g| g.number == generation).map_or(bits, |g| g.digests[at as usize]);
                 if first != bits {
                     self.counters.mismatches += 1;
                     let index = item.index;
@@ -277,7 +282,7 @@ impl Dispatcher {
             .items
             .iter()
             .filter(|item| item.generation == *number)
-            .filter(|item| digests.get(item.index as usize).is_some_and(|d| *d != digest(&item.evaluation)))
+            .filter(|item| digests.get(&item.index).is_some_and(|d| *d != digest(&item.evaluation)))
             .count() as u64;
         if differing > 0 {
             self.counters.mismatches += differing;

@@ -89,9 +89,13 @@ struct ClosedLease {
     worker: Box<str>,
 }
 
+/// A generation's candidates as handed out: all of it, or (after a resume) those still without a
+/// result. Its tables are by position in `items`; candidates are named on the wire by their
+/// index in the generation, which `position` maps back.
 struct Generation {
     number: u32,
     items: Vec<WorkItem>,
+    position: HashMap<u32, u32>,
     recorded: Vec<bool>,
     /// A digest of each recorded result, to notice a second result that differs.
     digests: Vec<u64>,
@@ -119,6 +123,11 @@ struct Generation {
 }
 
 impl Generation {
+    /// The position of the candidate of this index, if the generation holds it.
+    fn position_of(&self, index: u32) -> Option<u32> {
+        self.position.get(&index).copied()
+    }
+
     fn push_pending(&mut self, i: u32, now: Now) {
         let k = i as usize;
         if !self.recorded[k] && self.holders[k] == 0 && !self.in_pending[k] {
@@ -220,8 +229,9 @@ pub struct Dispatcher {
     /// Keys the digests of worker names in `lost_by`.
     names: std::hash::RandomState,
     last_generation_time: Option<Duration>,
-    /// The previous generation's number and the digests of its results, to compare late ones.
-    past: Option<(u32, Vec<u64>)>,
+    /// The last closed generation's number and the digests of its results by candidate index, to
+    /// compare late ones.
+    past: Option<(u32, HashMap<u32, u64>)>,
     stalled: bool,
     counters: BusCounters,
     log: LogLimiter,
