@@ -227,3 +227,47 @@ fn workers_forced_to_different_kernel_variants_give_the_direct_front_and_a_missi
         assert!(err.contains(&expected), "{value}: {err}");
     }
 }
+
+#[test]
+fn a_pipelined_run_over_several_workers_killed_and_resumed_gives_the_direct_front() {
+    // Several workers return leases out of order, so a checkpoint may hold generations partly
+    // told (how the dispatcher keeps a generation handed out in part is pinned exactly by
+    // `coordinator/tests/dispatcher.rs`); the resumed run hands out only what lacks a result.
+    let dir = scratch("fleet-pipelined-resume");
+    let ep = endpoint(free_port());
+    let _zenohd = zenohd(&ep, None, &dir, "zenohd");
+    let _workers: Vec<Proc> = (0..3).map(|i| worker(&ep, &dir, &format!("w{i}"))).collect();
+    let args = [
+        "--problem",
+        "diagnostic",
+        "--diagnostic-vars",
+        "3",
+        "--diagnostic-busy-us",
+        "1500",
+        "--pop",
+        "64",
+        "--generations",
+        "40",
+        "--seed",
+        "23",
+        "--pipeline",
+        "2",
+    ];
+    let ckpt = dir.join("ckpt");
+    let mut with_checkpoint = args.to_vec();
+    with_checkpoint.extend(["--checkpoint", ckpt.to_str().unwrap()]);
+    let mut first = coordinator(&ep, &with_checkpoint, &dir.join("bus"), &dir);
+    let deadline = std::time::Instant::now() + LONG;
+    while !ckpt.join("state.bin").exists() {
+        assert!(std::time::Instant::now() < deadline && first.is_running(), "no checkpoint: {}", first.log_text());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(first.is_running(), "the run finished before it could be killed");
+    first.signal("KILL");
+    first.wait(LONG);
+    let mut resumed = Proc::spawn("coordinator", &["resume", ckpt.to_str().unwrap()], &dir, "resumed");
+    assert_eq!(resumed.wait(LONG), Some(0), "{}", resumed.log_text());
+    assert!(!resumed.log_text().contains("not-in-lease"), "{}", resumed.log_text());
+    assert_eq!(job_fronts(&dir.join("bus")), direct_job_fronts(&args, &dir.join("direct")));
+}

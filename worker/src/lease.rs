@@ -24,8 +24,8 @@ pub(crate) enum RunEnd {
     Shutdown,
     /// No lease for a long while, and other runs are on the bus.
     NoWork,
-    /// The coordinator went away; the results not yet delivered, if any.
-    Lost(Option<ResultBatch>),
+    /// The coordinator went away; the results not yet delivered, oldest first.
+    Lost(Vec<ResultBatch>),
 }
 
 /// A lease must fit the problem: 1 to [`limits::MAX_LEASE_ITEMS`] candidates of the right length,
@@ -117,6 +117,22 @@ impl Prefetch {
     }
 }
 
+/// Every result not yet acknowledged, the lease being evaluated included (it is waited for: a
+/// coordinator that comes back takes its results).
+async fn undelivered(
+    unacked: VecDeque<Unacked>,
+    evaluating: Option<tokio::task::JoinHandle<(LeaseId, Vec<ResultItem>, f64)>>,
+) -> Vec<ResultBatch> {
+    let mut batches: Vec<ResultBatch> = unacked.into_iter().map(|u| u.batch).collect();
+    if let Some(task) = evaluating
+        && let Ok((lease, items, _)) = task.await
+    {
+        batches.push(ResultBatch { lease, items });
+    }
+    batches.drain(..batches.len().saturating_sub(MAX_UNACKED));
+    batches
+}
+
 /// What comes back from one pull task: its answer, or why there is none, and how long it took.
 struct PullDone {
     sent: Instant,
@@ -143,7 +159,7 @@ pub(crate) async fn serve_run(
     served: Served,
     me: &Me<'_>,
     options: &WorkerOptions,
-    carry: Option<ResultBatch>,
+    carry: Vec<ResultBatch>,
     warnings: &mut Warnings,
     mut shutdown: Shutdown<'_>,
 ) -> Result<RunEnd, RunError> {
@@ -235,7 +251,12 @@ pub(crate) async fn serve_run(
                 results_ready = true;
             }
             Some(joined) = pulls.join_next(), if !pulls.is_empty() => {
-                let Ok(PullDone { sent, carried, answer, warning }) = joined else { continue };
+                let Ok(PullDone { sent, carried, answer, warning }) = joined else {
+                    // A pull task that failed carried something unknown: any batch may ride again
+                    // (a result handed in twice is counted, not recorded twice).
+                    unacked.iter_mut().for_each(|u| u.carried = false);
+                    continue;
+                };
                 // What it carried is free to ride on the next pull (unless acknowledged below).
                 if let Some(u) = unacked.iter_mut().find(|u| Some(u.batch.lease) == carried) {
                     u.carried = false;
@@ -255,7 +276,7 @@ pub(crate) async fn serve_run(
                         // results and ask again, unless the coordinator's token stays gone.
                         let since = *silent_since.get_or_insert_with(Instant::now);
                         if since.elapsed() > Duration::from_secs(3) && !coordinator_alive(session, run).await {
-                            return Ok(RunEnd::Lost(unacked.pop_back().map(|u| u.batch)));
+                            return Ok(RunEnd::Lost(undelivered(unacked, evaluating).await));
                         }
                         quiet_until = Instant::now() + backoff;
                         backoff = (backoff * 2).min(Duration::from_secs(1));
@@ -292,7 +313,7 @@ pub(crate) async fn serve_run(
                         if idle && last_check.elapsed() > Duration::from_secs(10) {
                             last_check = Instant::now();
                             if !coordinator_alive(session, run).await {
-                                return Ok(RunEnd::Lost(unacked.pop_back().map(|u| u.batch)));
+                                return Ok(RunEnd::Lost(undelivered(unacked, evaluating).await));
                             }
                             if last_lease.elapsed() > IDLE_BEFORE_LOOKING_ELSEWHERE
                                 && unacked.is_empty()

@@ -138,7 +138,7 @@ pub async fn serve(
     let (wid, key) = worker_id(options.name.as_deref());
     info!(worker = %wid, threads, "worker started");
     let mut warnings = Warnings::new();
-    let mut carry: Option<(String, ResultBatch)> = None;
+    let mut carry: Option<(String, Vec<ResultBatch>)> = None;
     let mut last_wait_log: Option<Instant> = None;
     // A finished run's coordinator stays on the bus a moment to tell everyone; do not rejoin it.
     let mut memory = RunMemory::default();
@@ -162,7 +162,7 @@ pub async fn serve(
             Err(refused @ Refused { .. }) => return Err(refused.into()),
         };
         last_wait_log = None;
-        let kept = carry.take().filter(|(r, _)| *r == run).map(|(_, batch)| batch);
+        let kept = carry.take().filter(|(r, _)| *r == run).map(|(_, batches)| batches).unwrap_or_default();
         let me = Me { name: &wid, key, threads };
         match serve_run(&session, &run, served, &me, &options, kept, &mut warnings, shutdown.as_mut()).await {
             Ok(RunEnd::Finished) => {
@@ -179,7 +179,7 @@ pub async fn serve(
             }
             Ok(RunEnd::Lost(unsent)) => {
                 warn!(run = %run, "lost the coordinator; looking for a run again");
-                carry = unsent.map(|b| (run, b));
+                carry = (!unsent.is_empty()).then(|| (run, unsent));
             }
             Err(RunError::Refused(reason)) => {
                 if options.run.is_some() || options.once {

@@ -101,10 +101,15 @@ thread_local! {
 /// variants in one process). Panics if the CPU lacks the variant: that would be undefined behaviour.
 pub fn with_variant<T>(variant: SimdVariant, f: impl FnOnce() -> T) -> T {
     assert!(variant.is_available(), "this CPU cannot run the {} kernel", variant.name());
-    let previous = FORCED.with(|c| c.replace(Some(variant)));
-    let result = f();
-    FORCED.with(|c| c.set(previous));
-    result
+    /// Puts the previous choice back however `f` ends (a panic included).
+    struct Restore(Option<SimdVariant>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            FORCED.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(FORCED.with(|c| c.replace(Some(variant))));
+    f()
 }
 
 /// The variant the kernel uses on this thread now.
