@@ -2,6 +2,9 @@
 //! loopback ports, a real zenohd 1.10.2 (installed once per machine if missing, cached). Every
 //! wait has a deadline; a child is killed when its handle is dropped.
 
+#[path = "browser.rs"]
+pub mod browser;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

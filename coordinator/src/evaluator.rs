@@ -29,6 +29,9 @@ pub trait Evaluator {
     /// Makes the run's progress visible to others (the bus publishes it on the run's status key).
     fn publish_status(&self, _status: &serde_json::Value) {}
 
+    /// Makes the run's current front visible to others (the bus: on the run's front key).
+    fn publish_front(&self, _front: &serde_json::Value) {}
+
     /// What the evaluator counted during the run (for `front.json`), if anything.
     fn report(&self) -> Option<serde_json::Value> {
         None

@@ -13,6 +13,8 @@
 //! - [`transport`]: the evaluator the configuration asks for.
 //! - [`report`]: the result files as typed rows; the chosen designs, figures and `report.md`.
 //! - [`files`]: the one atomic way every file is written.
+//! - [`live`]: the front a run publishes for live viewers, bounded and throttled.
+//! - [`dashboard`]: the live dashboard: runs discovered on the bus, served as one web page.
 //! - [`latency_proxy`]: a delaying, cuttable TCP proxy on loopback, for tests and the fleet bench.
 //! - [`plots`]: SVG and PNG charts.
 //! - [`checkpoint`]: complete run state after each generation, for `coordinator resume`.
@@ -47,11 +49,13 @@ pub mod bus;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
+pub mod dashboard;
 pub mod evaluator;
 pub mod files;
 pub mod indicators;
 pub mod jobs;
 pub mod latency_proxy;
+pub mod live;
 pub mod optimizer;
 pub mod plots;
 pub mod progress;

@@ -16,6 +16,7 @@ use crate::checkpoint::{self, Checkpoint};
 use crate::config::RunConfig;
 use crate::files::write_atomically;
 use crate::jobs::jobs;
+use crate::live::{FrontContext, FrontPublisher, evaluation_budget};
 use crate::progress::Progress;
 use crate::report::{files::write_results, write_report};
 use crate::run::{RunState, optimise_from};
@@ -43,6 +44,8 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
         None => (0, None),
     };
     let generations = config.optimizer.generations;
+    // Names this study's runs for live viewers, who show its kinds together (it steers nothing).
+    let study = crate::bus::new_run_id();
     for (j, job) in jobs.iter().enumerate().skip(first_job) {
         let problem: Arc<dyn Problem> = Arc::from(job.spec.build()?);
         let state = match resumed.take() {
@@ -67,6 +70,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
         }
         let progress = Progress::new(job.label(&problem.id()), generations, quiet);
         let started = Instant::now();
+        let mut front = FrontPublisher::new(FrontContext::new(problem.as_ref(), job.kind.map(|_| config.output.pick)));
         let outcome = optimise_from(state, evaluator.as_mut(), &mut |s, ev| {
             progress.update(s, ev.workers(), generations);
             let row = s.history.last().expect("a generation was recorded");
@@ -81,7 +85,15 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
                 "workers": ev.workers(),
                 "elapsed_s": row.elapsed_s,
                 "finished": s.optimizer.is_finished(),
+                "study": study,
+                "job": j,
+                "jobs": jobs.len(),
+                "label": job.label(&problem.id()),
+                "evaluation_budget": evaluation_budget(&config.optimizer),
+                "failed": s.optimizer.failures().values().sum::<u64>(),
             }));
+            let last = s.optimizer.is_finished() || stop.load(Ordering::SeqCst);
+            front.after_generation(started.elapsed().as_secs_f64(), s, last, &mut |f| ev.publish_front(f));
             if let Some(dir) = &config.output.checkpoint {
                 checkpoint::save(dir, config, j, s)?;
             }

@@ -70,6 +70,9 @@ fn the_dispatcher_and_the_optimizer_do_no_io_and_read_no_clock() {
     let io = ["zenoh", "tokio", "Instant", "SystemTime", "std::thread", "std::fs", "std::net", "println!", "eprintln!"];
     assert_none("coordinator/src/bus/dispatcher", &[], &io, "the dispatcher is pure: time is an argument");
     assert_none("coordinator/src/optimizer", &[], &io, "the optimizer is a pure ask/tell state machine");
+    for file in ["coordinator/src/dashboard/state.rs", "coordinator/src/bus/ledger.rs", "coordinator/src/live.rs"] {
+        assert_none(file, &[], &io, "what live viewers are shown is decided without I/O: time is an argument");
+    }
 }
 
 #[test]

@@ -9,6 +9,8 @@
 //!   dispatcher's events and carries out its actions.
 
 pub mod dispatcher;
+mod ledger;
+mod publish;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -29,6 +31,8 @@ use crate::optimizer::{Candidate, CandidateId};
 use common::log_limit::Level;
 use dispatcher::{Action, BusStatus, Dispatcher, Event, PullId};
 pub use dispatcher::{BusCounters, DispatchSettings, ProblemShape};
+use ledger::{Ledger, LedgerView};
+use publish::LivePublisher;
 
 enum Command {
     Generation { generation: u32, items: Vec<WorkItem>, results: mpsc::UnboundedSender<(u32, Evaluation)> },
@@ -40,8 +44,19 @@ enum Command {
 struct Shared {
     counters: BusCounters,
     status: BusStatus,
-    /// The last status the run loop published, to republish with `stalled` when the watchdog fires.
-    last_status: Option<serde_json::Value>,
+    /// Per-worker counters for live viewers, refreshed by the adapter's tick.
+    workers: Option<LedgerView>,
+}
+
+impl Shared {
+    /// The bus section of a status: the counters and the workers.
+    fn bus_section(&self) -> serde_json::Value {
+        let mut bus = serde_json::to_value(&self.counters).unwrap_or_default();
+        if let Some(w) = &self.workers {
+            bus["workers"] = serde_json::to_value(w).unwrap_or_default();
+        }
+        bus
+    }
 }
 
 /// The coordinator's end of the bus.
@@ -52,9 +67,11 @@ pub struct ZenohEvaluator {
     shared: Arc<Mutex<Shared>>,
     dispatcher: Option<tokio::task::JoinHandle<()>>,
     meta: tokio::task::JoinHandle<()>,
+    live: LivePublisher,
+    live_task: tokio::task::JoinHandle<()>,
     _token: zenoh::liveliness::LivelinessToken,
     /// Kept open for as long as the run: the last handle's drop closes the session.
-    session: zenoh::Session,
+    _session: zenoh::Session,
 }
 
 /// A fresh 128-bit run id from the OS's randomness (it names the run, it does not steer it).
@@ -79,7 +96,7 @@ impl ZenohEvaluator {
         let meta = protocol::encode(&Message::Meta(RunMeta { run: run.clone(), problem_digest: digest, problem }));
         let client_of_router = settings.client_of_router;
         let machine = Dispatcher::new(run.clone(), digest, shape, settings, rand::make_rng());
-        let (token, meta_task, dispatcher) = runtime.block_on(async {
+        let (token, meta_task, dispatcher, live, live_task) = runtime.block_on(async {
             let zerr = |e: zenoh::Error| anyhow::anyhow!("{e}");
             // Bounded: a query holds its payload (at most the protocol's message limit).
             let pulls = session
@@ -96,17 +113,23 @@ impl ZenohEvaluator {
                 .with(zenoh::handlers::FifoChannel::new(4096))
                 .await
                 .map_err(zerr)?;
+            let (live, live_task) = LivePublisher::start(session.clone(), run.clone(), meta.clone()).await?;
             let meta_task = tokio::spawn(async move {
                 while let Ok(query) = meta_queryable.recv_async().await {
                     let _ = query.reply(query.key_expr().clone(), meta.clone()).await;
                 }
             });
-            let adapter =
-                Adapter { session: session.clone(), shared: shared.clone(), client_of_router, run: run.clone() };
+            let adapter = Adapter {
+                session: session.clone(),
+                shared: shared.clone(),
+                client_of_router,
+                run: run.clone(),
+                live: live.clone(),
+            };
             let dispatcher = tokio::spawn(adapter.serve(machine, pulls, workers, command_rx));
             // Announce the run last, once every queryable is in place.
             let token = session.liveliness().declare_token(keys::coordinator(&run)).await.map_err(zerr)?;
-            anyhow::Ok((token, meta_task, dispatcher))
+            anyhow::Ok((token, meta_task, dispatcher, live, live_task))
         })?;
         info!(run = %run, "run announced on the bus");
         Ok(Self {
@@ -116,8 +139,10 @@ impl ZenohEvaluator {
             shared,
             dispatcher: Some(dispatcher),
             meta: meta_task,
+            live,
+            live_task,
             _token: token,
-            session,
+            _session: session,
         })
     }
 
@@ -164,8 +189,12 @@ impl Evaluator for ZenohEvaluator {
     fn publish_status(&self, status: &serde_json::Value) {
         let mut status = status.clone();
         status["stalled"] = serde_json::Value::Bool(self.status().stalled);
-        self.shared.lock().expect("bus state lock").last_status = Some(status.clone());
-        publish(&self.runtime.handle().clone(), &self.session, &self.run, &status);
+        let bus = self.shared.lock().expect("bus state lock").bus_section();
+        self.live.status(status, bus);
+    }
+
+    fn publish_front(&self, front: &serde_json::Value) {
+        self.live.front(front);
     }
 
     fn report(&self) -> Option<serde_json::Value> {
@@ -189,15 +218,9 @@ impl Drop for ZenohEvaluator {
             d.abort();
         }
         self.meta.abort();
+        self.live_task.abort();
+        self.live.vanish();
     }
-}
-
-/// Puts a status on the run's status key, best effort, off the caller's path.
-fn publish(runtime: &tokio::runtime::Handle, session: &zenoh::Session, run: &str, status: &serde_json::Value) {
-    let (session, key, text) = (session.clone(), keys::status(run), status.to_string());
-    runtime.spawn(async move {
-        let _ = session.put(key, text).encoding(zenoh::bytes::Encoding::APPLICATION_JSON).await;
-    });
 }
 
 /// Turns Zenoh traffic into dispatcher events and carries out the dispatcher's actions.
@@ -206,6 +229,7 @@ struct Adapter {
     shared: Arc<Mutex<Shared>>,
     client_of_router: bool,
     run: String,
+    live: LivePublisher,
 }
 
 impl Adapter {
@@ -224,6 +248,8 @@ impl Adapter {
         let mut finished = false;
         let mut tick = tokio::time::interval(Duration::from_millis(100));
         let mut actions = Vec::new();
+        let mut ledger = Ledger::default();
+        let mut republished = Duration::ZERO;
         // Answers of token checks come back here as worker names.
         let (found_tx, mut found) = mpsc::unbounded_channel::<String>();
         loop {
@@ -238,6 +264,7 @@ impl Adapter {
                     let bytes = query.payload().map(|p| payload_bytes(p).into_owned()).unwrap_or_default();
                     queries.insert(pull, query);
                     let message = protocol::decode(&bytes);
+                    ledger.pull(pull, &message);
                     machine.handle(start.elapsed(), Event::Pull { pull, message }, &mut actions);
                 }
                 sample = workers.recv_async() => {
@@ -247,6 +274,11 @@ impl Adapter {
                         SampleKind::Put => Event::WorkerAppeared { name },
                         SampleKind::Delete => Event::WorkerVanished { name, router_lost: self.router_lost().await },
                     };
+                    match &event {
+                        Event::WorkerAppeared { name } => ledger.appeared(start.elapsed(), name),
+                        Event::WorkerVanished { name, router_lost } => ledger.vanished(name, *router_lost),
+                        _ => {}
+                    }
                     machine.handle(start.elapsed(), event, &mut actions);
                 }
                 command = commands.recv(), if !finished => {
@@ -264,12 +296,15 @@ impl Adapter {
                 }
                 _ = tick.tick() => {
                     machine.handle(start.elapsed(), Event::Tick, &mut actions);
+                    self.refresh_workers(&mut ledger, start.elapsed(), &mut republished);
                     if machine.is_done(start.elapsed()) {
+                        actions.iter().for_each(|a| ledger.action(start.elapsed(), a));
                         self.carry_out(&mut actions, &mut queries, &results, &found_tx).await;
                         break;
                     }
                 }
             }
+            actions.iter().for_each(|a| ledger.action(start.elapsed(), a));
             self.carry_out(&mut actions, &mut queries, &results, &found_tx).await;
             let mut shared = self.shared.lock().expect("bus state lock");
             shared.counters.clone_from(machine.counters());
@@ -323,13 +358,31 @@ impl Adapter {
                     });
                 }
                 Action::Stalled => {
-                    let last = self.shared.lock().expect("bus state lock").last_status.clone();
-                    if let Some(mut status) = last {
+                    if let Some(mut status) = self.live.last_status() {
                         status["stalled"] = serde_json::Value::Bool(true);
-                        publish(&tokio::runtime::Handle::current(), &self.session, &self.run, &status);
+                        let bus = self.shared.lock().expect("bus state lock").bus_section();
+                        self.live.status(status, bus);
                     }
                 }
             }
+        }
+    }
+
+    /// Refreshes the workers shown in statuses; when they changed, republishes the last status
+    /// with them at most once a second, so that viewers see workers come and go between
+    /// generations.
+    fn refresh_workers(&self, ledger: &mut Ledger, now: Duration, republished: &mut Duration) {
+        if now.saturating_sub(*republished) < Duration::from_secs(1) || !ledger.take_changed() {
+            return;
+        }
+        *republished = now;
+        let bus = {
+            let mut shared = self.shared.lock().expect("bus state lock");
+            shared.workers = Some(ledger.view(now));
+            shared.bus_section()
+        };
+        if let Some(status) = self.live.last_status() {
+            self.live.status(status, bus);
         }
     }
 

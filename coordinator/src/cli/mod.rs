@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_fleet;
+mod dashboard;
 mod router;
 pub mod run;
 pub mod simulate;
@@ -31,6 +32,8 @@ enum Command {
     Router(router::RouterArgs),
     /// Measure the simulator's and the optimizer's speed and print a table.
     Bench(bench::BenchArgs),
+    /// Serve a live dashboard of every run on a router (http://127.0.0.1:8080 by default).
+    Dashboard(dashboard::DashboardArgs),
 }
 
 impl Cli {
@@ -75,5 +78,6 @@ pub fn run(cli: Cli, stop: &AtomicBool) -> Result<Outcome> {
         Command::Run(args) => run::run(*args, stop),
         Command::Router(args) => done(router::run(args)),
         Command::Resume(args) => run::resume(args, stop),
+        Command::Dashboard(args) => done(dashboard::run(args)),
     }
 }

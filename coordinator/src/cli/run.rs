@@ -79,6 +79,9 @@ pub struct RunArgs {
     /// Write the complete state into this directory after every generation (`coordinator resume`).
     #[arg(long)]
     checkpoint: Option<PathBuf>,
+    /// Serve a live dashboard of this run at this address (e.g. 127.0.0.1:8080) while it runs.
+    #[arg(long, value_name = "ADDR")]
+    dashboard: Option<std::net::SocketAddr>,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     print_config: bool,
@@ -205,6 +208,17 @@ pub fn run(args: RunArgs, stop: &AtomicBool) -> Result<Outcome> {
     config.output.dir = std::path::absolute(&config.output.dir)?;
     if let Some(dir) = &config.output.checkpoint {
         config.output.checkpoint = Some(std::path::absolute(dir)?);
+    }
+    if let Some(addr) = args.dashboard {
+        anyhow::ensure!(
+            !config.transport.direct,
+            "--dashboard shows what a run publishes on its bus; --direct has none"
+        );
+        let local = crate::dashboard::serve_in_process(addr)?;
+        if let Some(w) = super::dashboard::exposure_warning(&local) {
+            eprintln!("{w}");
+        }
+        eprintln!("dashboard: http://{local}/");
     }
     run_study(&config, None, args.quiet, stop).map(outcome)
 }

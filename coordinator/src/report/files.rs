@@ -86,15 +86,7 @@ impl FrontDocument {
 /// files.
 fn sorted_front(outcome: &RunOutcome) -> Vec<&crate::optimizer::Individual> {
     let mut front = outcome.optimizer.front();
-    front.sort_by(|a, b| {
-        a.objectives
-            .iter()
-            .zip(&b.objectives)
-            .map(|(x, y)| x.total_cmp(y))
-            .chain(a.x.iter().zip(&b.x).map(|(x, y)| x.total_cmp(y)))
-            .find(|o| o.is_ne())
-            .unwrap_or(std::cmp::Ordering::Equal)
-    });
+    crate::live::sort_front(&mut front);
     front
 }
 

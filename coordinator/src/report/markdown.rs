@@ -13,8 +13,8 @@ use crate::indicators::{NORMALISED_REFERENCE, hypervolume, normalise};
 use crate::jobs::problem_spec;
 
 /// The paper's chosen designs (its Table 3), passive, active, semi-active.
-pub(super) const PAPER_SEAT: [f64; 3] = [3.06, 1.08, 1.2];
-pub(super) const PAPER_ROLL: [f64; 3] = [0.13, 0.06, 0.05];
+pub(crate) const PAPER_SEAT: [f64; 3] = [3.06, 1.08, 1.2];
+pub(crate) const PAPER_ROLL: [f64; 3] = [0.13, 0.06, 0.05];
 pub(super) const PAPER_SEAT_REDUCTION: [&str; 3] = ["-", "65 %", "61 %"];
 pub(super) const PAPER_ROLL_REDUCTION: [&str; 3] = ["-", "52 %", "55 %"];
 

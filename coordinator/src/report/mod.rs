@@ -25,6 +25,7 @@ use crate::files::write_atomically;
 use crate::jobs::Job;
 use crate::plots::{self, Chart, Series};
 use files::{FrontDocument, read_history, write_trace};
+pub(crate) use markdown::{PAPER_ROLL, PAPER_SEAT};
 use summary::{ChosenDocument, DesignSummary};
 
 /// The chosen design of one job, with what the report and figures show of it.

@@ -1,0 +1,99 @@
+//! What a run publishes for live viewers, on its own keys: the status (the run loop's progress,
+//! with the bus's counters and per-worker rows added) and the current front, which a queryable
+//! also serves to viewers that join late. Best effort and off the run's path: puts are spawned,
+//! droppable, and carry no result. Each status has a sequence number, so a viewer can drop one
+//! that overtook a newer one. The same messages go to the in-process dashboard, when there is one
+//! ([`crate::dashboard::tap`]).
+
+use std::sync::{Arc, Mutex};
+
+use anyhow::Result;
+use serde_json::Value;
+
+use common::protocol::keys;
+
+use crate::dashboard::tap;
+
+#[derive(Default)]
+struct Latest {
+    seq: u64,
+    status: Option<Value>,
+    front: Option<String>,
+}
+
+/// A run's live keys. Cheap to clone (the run loop and the bus adapter share one).
+#[derive(Clone)]
+pub struct LivePublisher {
+    runtime: tokio::runtime::Handle,
+    session: zenoh::Session,
+    run: String,
+    latest: Arc<Mutex<Latest>>,
+}
+
+impl LivePublisher {
+    /// Declares the front queryable (inside the caller's runtime) and tells the in-process
+    /// dashboard, if any, of the run and its meta.
+    pub async fn start(
+        session: zenoh::Session,
+        run: String,
+        meta: Vec<u8>,
+    ) -> Result<(Self, tokio::task::JoinHandle<()>)> {
+        let latest = Arc::new(Mutex::new(Latest::default()));
+        let queryable = session
+            .declare_queryable(keys::front(&run))
+            .complete(true)
+            .with(zenoh::handlers::FifoChannel::new(64))
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let shared = latest.clone();
+        let task = tokio::spawn(async move {
+            while let Ok(query) = queryable.recv_async().await {
+                let front = shared.lock().expect("live state lock").front.clone();
+                if let Some(front) = front {
+                    let _ = query.reply(query.key_expr().clone(), front).await;
+                }
+            }
+        });
+        tap::offer(tap::Sample::Announced { run: run.clone(), meta: Some(meta) });
+        let publisher = Self { runtime: tokio::runtime::Handle::current(), session, run, latest };
+        Ok((publisher, task))
+    }
+
+    /// Publishes `status` with `bus` (the bus's counters and workers) and the next sequence number.
+    pub fn status(&self, mut status: Value, bus: Value) {
+        status["bus"] = bus;
+        let text = {
+            let mut latest = self.latest.lock().expect("live state lock");
+            latest.seq += 1;
+            status["seq"] = latest.seq.into();
+            let text = status.to_string();
+            latest.status = Some(status);
+            text
+        };
+        self.put(keys::status(&self.run), text);
+    }
+
+    /// The last status published, for republishing with fresher counters.
+    pub fn last_status(&self) -> Option<Value> {
+        self.latest.lock().expect("live state lock").status.clone()
+    }
+
+    pub fn front(&self, front: &Value) {
+        let text = front.to_string();
+        self.latest.lock().expect("live state lock").front = Some(text.clone());
+        self.put(keys::front(&self.run), text);
+    }
+
+    /// The run is over (its evaluator is dropped).
+    pub fn vanish(&self) {
+        tap::offer(tap::Sample::Vanished { run: self.run.clone() });
+    }
+
+    fn put(&self, key: String, text: String) {
+        tap::offer(tap::Sample::Put { key: key.clone(), bytes: text.clone().into_bytes() });
+        let session = self.session.clone();
+        self.runtime.spawn(async move {
+            let _ = session.put(key, text).encoding(zenoh::bytes::Encoding::APPLICATION_JSON).await;
+        });
+    }
+}
