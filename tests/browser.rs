@@ -150,12 +150,13 @@ impl Browser {
         r["result"]["value"].clone()
     }
 
-    /// Waits until `expression` is true in the page; panics with `what` and the last value of
-    /// `show` after `timeout`.
+    /// Waits until `expression` is true in the page (an expression that throws, as while the
+    /// page loads, is not); panics with `what` and the last value of `show` after `timeout`.
     pub fn wait_for(&mut self, expression: &str, show: &str, timeout: Duration, what: &str) {
+        let guarded = |e: &str| format!("(() => {{ try {{ return ({e}); }} catch (e) {{ return String(e); }} }})()");
         let deadline = Instant::now() + timeout;
-        while self.eval(expression) != Value::Bool(true) {
-            assert!(Instant::now() < deadline, "{what} within {timeout:?}: {}", self.eval(show));
+        while self.eval(&guarded(expression)) != Value::Bool(true) {
+            assert!(Instant::now() < deadline, "{what} within {timeout:?}: {}", self.eval(&guarded(show)));
             std::thread::sleep(Duration::from_millis(100));
         }
     }

@@ -163,7 +163,7 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
     ));
     browser.wait_for(
         "document.querySelectorAll('svg.response path.trace').length === 10 && document.querySelectorAll('svg.response line.limit').length === 4",
-        "document.querySelector('.responses') && document.querySelector('.responses').innerText",
+        "[...document.querySelectorAll('.responses')].map(e => e.hidden + ': ' + e.innerText.slice(0, 300))",
         LONG,
         "the time responses of the clicked design, with the limits",
     );

@@ -60,6 +60,8 @@ pub struct Ledger {
     deaths: u64,
     untracked: u64,
     changed: bool,
+    /// The run is over: workers that leave now are done, not dead, and keep their rows.
+    finished: bool,
 }
 
 impl Ledger {
@@ -86,7 +88,7 @@ impl Ledger {
     }
 
     pub fn vanished(&mut self, name: &str, router_lost: bool) {
-        if self.workers.remove(name).is_some() {
+        if !self.finished && self.workers.remove(name).is_some() {
             self.deaths += u64::from(!router_lost);
             self.changed = true;
         }
@@ -125,6 +127,11 @@ impl Ledger {
             }
             _ => {}
         }
+    }
+
+    /// The run is over (its last generation recorded).
+    pub fn finish(&mut self) {
+        self.finished = true;
     }
 
     /// True once since the last call when anything shown changed.
@@ -210,6 +217,11 @@ mod tests {
         let v = l.view(t(30));
         assert!(v.workers.is_empty());
         assert_eq!(v.deaths, 1, "a worker lost with the router is not a death");
+        l.appeared(t(31), "c-3-00");
+        l.finish();
+        l.vanished("c-3-00", false);
+        let v = l.view(t(32));
+        assert_eq!((v.deaths, v.workers.len()), (1, 1), "after the run, leaving is not dying, and the row stays");
     }
 
     #[test]

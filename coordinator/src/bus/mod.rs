@@ -249,7 +249,7 @@ impl Adapter {
         let mut tick = tokio::time::interval(Duration::from_millis(100));
         let mut actions = Vec::new();
         let mut ledger = Ledger::default();
-        let mut republished = Duration::ZERO;
+        let mut republish = (Duration::ZERO, false);
         // Answers of token checks come back here as worker names.
         let (found_tx, mut found) = mpsc::unbounded_channel::<String>();
         loop {
@@ -289,6 +289,7 @@ impl Adapter {
                         }
                         Some(Command::Finish) | None => {
                             finished = true;
+                            ledger.finish();
                             Event::Finish
                         }
                     };
@@ -296,9 +297,13 @@ impl Adapter {
                 }
                 _ = tick.tick() => {
                     machine.handle(start.elapsed(), Event::Tick, &mut actions);
-                    self.refresh_workers(&mut ledger, start.elapsed(), &mut republished);
-                    if machine.is_done(start.elapsed()) {
+                    let done = machine.is_done(start.elapsed());
+                    if done {
                         actions.iter().for_each(|a| ledger.action(start.elapsed(), a));
+                    }
+                    // The last time, whatever the period: viewers keep the final counts.
+                    self.refresh_workers(&mut ledger, start.elapsed(), &mut republish, done);
+                    if done {
                         self.carry_out(&mut actions, &mut queries, &results, &found_tx).await;
                         break;
                     }
@@ -358,32 +363,27 @@ impl Adapter {
                     });
                 }
                 Action::Stalled => {
-                    if let Some(mut status) = self.live.last_status() {
-                        status["stalled"] = serde_json::Value::Bool(true);
-                        let bus = self.shared.lock().expect("bus state lock").bus_section();
-                        self.live.status(status, bus);
-                    }
+                    let bus = self.shared.lock().expect("bus state lock").bus_section();
+                    self.live.republish(bus, true);
                 }
             }
         }
     }
 
-    /// Refreshes the workers shown in statuses; when they changed, republishes the last status
-    /// with them at most once a second, so that viewers see workers come and go between
-    /// generations.
-    fn refresh_workers(&self, ledger: &mut Ledger, now: Duration, republished: &mut Duration) {
-        if now.saturating_sub(*republished) < Duration::from_secs(1) || !ledger.take_changed() {
+    /// Refreshes the workers shown in statuses when they changed, and then republishes the last
+    /// status with them, at most once a second: viewers see workers come and go between
+    /// generations. `republish` holds when that was last done and whether it is owed.
+    fn refresh_workers(&self, ledger: &mut Ledger, now: Duration, republish: &mut (Duration, bool), last: bool) {
+        if ledger.take_changed() {
+            self.shared.lock().expect("bus state lock").workers = Some(ledger.view(now));
+            republish.1 = true;
+        }
+        if !republish.1 || (now.saturating_sub(republish.0) < Duration::from_secs(1) && !last) {
             return;
         }
-        *republished = now;
-        let bus = {
-            let mut shared = self.shared.lock().expect("bus state lock");
-            shared.workers = Some(ledger.view(now));
-            shared.bus_section()
-        };
-        if let Some(status) = self.live.last_status() {
-            self.live.status(status, bus);
-        }
+        *republish = (now, false);
+        let bus = self.shared.lock().expect("bus state lock").bus_section();
+        self.live.republish(bus, false);
     }
 
     /// True when this coordinator is a client that has lost its router: then workers vanish from

@@ -60,22 +60,31 @@ impl LivePublisher {
     }
 
     /// Publishes `status` with `bus` (the bus's counters and workers) and the next sequence number.
-    pub fn status(&self, mut status: Value, bus: Value) {
-        status["bus"] = bus;
-        let text = {
-            let mut latest = self.latest.lock().expect("live state lock");
-            latest.seq += 1;
-            status["seq"] = latest.seq.into();
-            let text = status.to_string();
-            latest.status = Some(status);
-            text
-        };
-        self.put(keys::status(&self.run), text);
+    pub fn status(&self, status: Value, bus: Value) {
+        let mut latest = self.latest.lock().expect("live state lock");
+        self.stamp(&mut latest, status, bus);
     }
 
-    /// The last status published, for republishing with fresher counters.
-    pub fn last_status(&self) -> Option<Value> {
-        self.latest.lock().expect("live state lock").status.clone()
+    /// Publishes the last status again with `bus`, and `stalled` when the watchdog fired (nothing
+    /// before the run loop's first status).
+    pub fn republish(&self, bus: Value, stalled: bool) {
+        let mut latest = self.latest.lock().expect("live state lock");
+        if let Some(mut status) = latest.status.clone() {
+            if stalled {
+                status["stalled"] = Value::Bool(true);
+            }
+            self.stamp(&mut latest, status, bus);
+        }
+    }
+
+    /// Under the lock, so that sequence numbers follow the order of the statuses' contents.
+    fn stamp(&self, latest: &mut Latest, mut status: Value, bus: Value) {
+        status["bus"] = bus;
+        latest.seq += 1;
+        status["seq"] = latest.seq.into();
+        let text = status.to_string();
+        latest.status = Some(status);
+        self.put(keys::status(&self.run), text);
     }
 
     pub fn front(&self, front: &Value) {

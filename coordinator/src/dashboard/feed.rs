@@ -57,10 +57,12 @@ pub async fn from_bus(options: BusOptions, hub: Arc<Hub>) -> Result<()> {
             sample = tokens.recv_async() => {
                 let Ok(sample) = sample else { break };
                 let Some(run) = keys::run_of_coordinator(sample.key_expr().as_str()).map(str::to_string) else { continue };
-                hub.apply(match sample.kind() {
-                    SampleKind::Put => Sample::Announced { run, meta: None },
-                    SampleKind::Delete => Sample::Vanished { run },
-                });
+                let announced = sample.kind() == SampleKind::Put;
+                hub.apply(if announced { Sample::Announced { run, meta: None } } else { Sample::Vanished { run } });
+                // A new run's problem and front at once: a short run may be over by the next tick.
+                if announced {
+                    ask_for_wanted(&session, &hub);
+                }
             }
             sample = statuses.recv_async() => {
                 let Ok(sample) = sample else { break };
@@ -76,17 +78,22 @@ pub async fn from_bus(options: BusOptions, hub: Arc<Hub>) -> Result<()> {
                     let state = if connected { "connected to" } else { "lost the router at" };
                     hub.set_connection(connected, format!("{state} {endpoints}"));
                 }
-                let (metas, fronts) = hub.with_board(|b, now| b.wanted(now));
-                for run in metas {
-                    tokio::spawn(ask(session.clone(), keys::meta(&run), hub.clone(), run, true));
-                }
-                for run in fronts {
-                    tokio::spawn(ask(session.clone(), keys::front(&run), hub.clone(), run, false));
-                }
+                ask_for_wanted(&session, &hub);
             }
         }
     }
     Ok(())
+}
+
+/// Asks the runs for the meta and fronts the board wants.
+fn ask_for_wanted(session: &zenoh::Session, hub: &Arc<Hub>) {
+    let (metas, fronts) = hub.with_board(|b, now| b.wanted(now));
+    for run in metas {
+        tokio::spawn(ask(session.clone(), keys::meta(&run), hub.clone(), run, true));
+    }
+    for run in fronts {
+        tokio::spawn(ask(session.clone(), keys::front(&run), hub.clone(), run, false));
+    }
 }
 
 /// A put as a sample; an oversized payload is not copied (it is refused by its size alone).

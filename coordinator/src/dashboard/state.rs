@@ -352,6 +352,8 @@ pub struct Run {
     first_seen_s: f64,
     pub meta_asked_s: Option<f64>,
     pub front_asked_s: Option<f64>,
+    /// Its coordinator token vanished: nobody is left to ask.
+    gone: bool,
 }
 
 impl Run {
@@ -369,6 +371,7 @@ impl Run {
             first_seen_s: now_s,
             meta_asked_s: None,
             front_asked_s: None,
+            gone: false,
         }
     }
 
@@ -481,6 +484,7 @@ impl Board {
                     return self.refuse(None);
                 }
                 let Some(r) = self.run_mut(now_s, &run) else { return };
+                r.gone = false;
                 if r.phase == Phase::Lost {
                     r.phase = if r.status.is_some() { Phase::Running } else { Phase::Announced };
                 }
@@ -490,11 +494,13 @@ impl Board {
                 }
             }
             Sample::Vanished { run } => {
-                if let Some(r) = self.runs.get_mut(&run)
-                    && !r.ended()
-                {
-                    r.phase = if r.status.as_ref().is_some_and(|s| s.finished) { Phase::Finished } else { Phase::Lost };
-                    self.changed(&run);
+                if let Some(r) = self.runs.get_mut(&run) {
+                    r.gone = true;
+                    if !r.ended() {
+                        let finished = r.status.as_ref().is_some_and(|s| s.finished);
+                        r.phase = if finished { Phase::Finished } else { Phase::Lost };
+                        self.changed(&run);
+                    }
                 }
             }
             Sample::Put { key, bytes } => {
@@ -538,11 +544,11 @@ impl Board {
     }
 
     /// Runs whose meta, or front, the feed should ask for at `now_s` (every 5 s at most, while
-    /// the run is on the bus).
+    /// the run's coordinator is on the bus, finished or not).
     pub fn wanted(&mut self, now_s: f64) -> (Vec<String>, Vec<String>) {
         let due = |asked: Option<f64>| asked.is_none_or(|t| now_s - t >= 5.0);
         let (mut metas, mut fronts) = (Vec::new(), Vec::new());
-        for (id, r) in self.runs.iter_mut().filter(|(_, r)| !r.ended()) {
+        for (id, r) in self.runs.iter_mut().filter(|(_, r)| !r.gone) {
             if r.problem.is_none() && due(r.meta_asked_s) {
                 r.meta_asked_s = Some(now_s);
                 metas.push(id.clone());
@@ -730,6 +736,19 @@ mod tests {
         b.apply(1.0, Sample::Put { key: "suspension-opt/not-a-run/status".into(), bytes: vec![] });
         assert_eq!(b.malformed, n + 4);
         assert_eq!(b.runs.len(), 1);
+    }
+
+    #[test]
+    fn a_runs_meta_and_front_are_asked_for_every_5_s_while_its_coordinator_is_there() {
+        let mut b = Board::default();
+        b.apply(0.0, Sample::Announced { run: RUN.into(), meta: None });
+        assert_eq!(b.wanted(0.0), (vec![RUN.to_string()], vec![RUN.to_string()]));
+        assert_eq!(b.wanted(1.0), (vec![], vec![]), "not again so soon");
+        b.apply(2.0, put("front", front(1, 2).to_string().into_bytes()));
+        b.apply(4.0, status(10, true, 1));
+        assert_eq!(b.wanted(6.0), (vec![RUN.to_string()], vec![]), "a finished run is still asked for its meta");
+        b.apply(7.0, Sample::Vanished { run: RUN.into() });
+        assert_eq!(b.wanted(20.0), (vec![], vec![]), "nobody left to ask");
     }
 
     #[test]

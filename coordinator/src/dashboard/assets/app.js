@@ -13,7 +13,9 @@ const ui = new Map(); // study id -> { root, parts..., focus, selected, sort }
 function el(tag, attrs, ...children) {
   const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs || {})) {
-    if (k === 'class') e.className = v; else if (k === 'text') e.textContent = v; else e.setAttribute(k, v);
+    // Styles through the CSSOM: the page's policy refuses inline style attributes.
+    if (k === 'class') e.className = v; else if (k === 'text') e.textContent = v;
+    else if (k === 'style') e.style.cssText = v; else e.setAttribute(k, v);
   }
   for (const c of children) if (c != null) e.append(c);
   return e;
@@ -67,7 +69,7 @@ function extent(values, pad) {
 
 // A plot frame: axes, grid and labels; returns the svg and scale functions.
 function frame(w, h, xr, yr, xlabel, ylabel) {
-  const m = { l: 52, r: 10, t: 8, b: 32 };
+  const m = { l: 52, r: 18, t: 8, b: 32 };
   const svg = sv('svg', { viewBox: `0 0 ${w} ${h}`, role: 'img' });
   const X = v => m.l + (v - xr[0]) / (xr[1] - xr[0]) * (w - m.l - m.r);
   const Y = v => h - m.b - (v - yr[0]) / (yr[1] - yr[0]) * (h - m.t - m.b);
@@ -182,7 +184,7 @@ function renderFront(u, list) {
   const names = withFront.length ? withFront[0].front.objectives : ['f1', 'f2'];
   const pts = withFront.flatMap(r => r.front.points);
   const xr = extent(pts.map(p => p.f[0]), 0.05), yr = extent(pts.map(p => p.f[1] != null ? p.f[1] : 0), 0.05);
-  const fr = frame(560, 330, xr, yr, names[0], names[1] || '');
+  const fr = frame(520, 300, xr, yr, names[0], names[1] || '');
   fr.svg.classList.add('front');
   let legendY = fr.m.t + 12;
   for (const r of withFront) {
@@ -201,8 +203,8 @@ function renderFront(u, list) {
       fr.svg.append(sv('circle', { class: 'chosen-mark', cx: fr.X(p.f[0]), cy: fr.Y(p.f[1]), r: 7 }));
     }
     const shown = r.front.points.length < r.front.total ? `${r.front.points.length} of ${r.front.total}` : `${r.front.total}`;
-    fr.svg.append(sv('rect', { x: fr.w - 150, y: legendY - 8, width: 9, height: 9, fill: r.colour }));
-    fr.svg.append(sv('text', { x: fr.w - 137, y: legendY }, `${labelOf(r)}: ${shown} designs`));
+    fr.svg.append(sv('rect', { x: fr.w - 165, y: legendY - 8, width: 9, height: 9, fill: r.colour }));
+    fr.svg.append(sv('text', { x: fr.w - 152, y: legendY }, `${labelOf(r)}: ${shown} designs`));
     legendY += 14;
   }
   if (u.selected) {
@@ -218,7 +220,7 @@ function renderHv(u, list) {
   const curves = list.filter(r => r.curve && r.curve.length);
   const all = curves.flatMap(r => r.curve);
   const xr = extent(all.map(p => p[0])), yr = extent(all.map(p => p[1]), 0.05);
-  const fr = frame(560, 330, [0, Math.max(xr[1], 1)], yr, 'evaluations', 'hypervolume');
+  const fr = frame(520, 300, [0, Math.max(xr[1], 1)], yr, 'evaluations', 'hypervolume');
   fr.svg.classList.add('hv');
   for (const r of curves) {
     const d = r.curve.map((p, i) => `${i ? 'L' : 'M'}${fr.X(p[0]).toFixed(1)},${fr.Y(p[1]).toFixed(1)}`).join('');
@@ -312,8 +314,9 @@ function renderParallel(u, r) {
   const f = r.front;
   const axes = f.variables.map((n, j) => ({ name: n, get: p => p.x[j] }))
     .concat(f.objectives.map((n, j) => ({ name: n, get: p => p.f[j], objective: true })));
-  const w = Math.max(560, axes.length * 56), h = 230, m = { l: 30, r: 30, t: 22, b: 44 };
+  const w = Math.max(560, axes.length * 62), h = 250, m = { l: 34, r: 34, t: 22, b: 58 };
   const svg = sv('svg', { class: 'parallel', viewBox: `0 0 ${w} ${h}`, 'data-run': r.id });
+  svg.style.minWidth = `${w}px`;
   const X = i => m.l + i * (w - m.l - m.r) / Math.max(1, axes.length - 1);
   const ranges = axes.map(a => extent(f.points.map(a.get)));
   const Y = (i, v) => h - m.b - (v - ranges[i][0]) / (ranges[i][1] - ranges[i][0]) * (h - m.t - m.b);
@@ -321,7 +324,8 @@ function renderParallel(u, r) {
     svg.append(sv('line', { class: 'axis', x1: X(i), x2: X(i), y1: m.t, y2: h - m.b }));
     svg.append(sv('text', { x: X(i), y: m.t - 8, 'text-anchor': 'middle' }, fmt(ranges[i][1])));
     svg.append(sv('text', { x: X(i), y: h - m.b + 12, 'text-anchor': 'middle' }, fmt(ranges[i][0])));
-    svg.append(sv('text', { x: X(i), y: h - m.b + 26, 'text-anchor': 'middle', 'font-weight': a.objective ? 'bold' : 'normal' }, a.name));
+    // Names alternate between two rows, so that neighbours do not run into each other.
+    svg.append(sv('text', { x: X(i), y: h - m.b + 28 + (i % 2) * 14, 'text-anchor': 'middle', 'font-weight': a.objective ? 'bold' : 'normal' }, a.name));
   });
   const sel = u.selected && u.selected.run === r.id ? u.selected.index : -1;
   const lines = f.points.map((p, k) => {
@@ -415,13 +419,13 @@ function responseChart(panel) {
   panel.series.forEach((s, i) => {
     const d = s.points.map((p, k) => `${k ? 'L' : 'M'}${fr.X(p[0]).toFixed(1)},${fr.Y(p[1]).toFixed(1)}`).join('');
     fr.svg.append(sv('path', { class: 'trace', d, stroke: panel.series.length > 1 ? CORNER_COLOURS[i % 4] : '#1d2b3e' }));
-    if (panel.series.length > 1) {
-      fr.svg.append(sv('rect', { x: fr.m.l + 6 + i * 100, y: fr.m.t + 2, width: 9, height: 3, fill: CORNER_COLOURS[i % 4] }));
-      fr.svg.append(sv('text', { x: fr.m.l + 18 + i * 100, y: fr.m.t + 7 }, s.name));
-    }
   });
   const peak = Math.max(...panel.series.map(s => Math.abs(s.peak)));
-  return el('figure', {}, fr.svg, el('figcaption', { text: `${panel.title}: peak ${fmt(peak, 4)} ${panel.unit}` }));
+  const caption = el('figcaption', { text: `${panel.title}: peak ${fmt(peak, 4)} ${panel.unit} ` });
+  if (panel.series.length > 1) {
+    panel.series.forEach((s, i) => caption.append(el('span', { class: 'swatch', style: `background:${CORNER_COLOURS[i % 4]}` }), document.createTextNode(`${s.name}  `)));
+  }
+  return el('figure', {}, fr.svg, caption);
 }
 
 // ---- the feed --------------------------------------------------------------------------------
