@@ -32,6 +32,8 @@ const UPDATE_PERIOD: Duration = Duration::from_millis(250);
 /// Simulations run at once; more wait (up to [`SIMULATION_WAIT`]).
 const SIMULATIONS: usize = 2;
 const SIMULATION_WAIT: Duration = Duration::from_secs(5);
+/// Pages followed at once (each holds one event stream).
+const MAX_PAGES: usize = 64;
 
 const POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; \
                       connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
@@ -61,6 +63,7 @@ pub fn is_loopback(addr: &SocketAddr) -> bool {
 struct App {
     hub: Arc<Hub>,
     simulations: Arc<Semaphore>,
+    pages: Arc<Semaphore>,
     /// Only these host names are served (empty: any), against DNS rebinding.
     hosts: Arc<Vec<String>>,
 }
@@ -77,7 +80,12 @@ pub async fn serve(
     } else {
         Vec::new()
     };
-    let app = App { hub, simulations: Arc::new(Semaphore::new(SIMULATIONS)), hosts: Arc::new(hosts) };
+    let app = App {
+        hub,
+        simulations: Arc::new(Semaphore::new(SIMULATIONS)),
+        pages: Arc::new(Semaphore::new(MAX_PAGES)),
+        hosts: Arc::new(hosts),
+    };
     let router = axum::Router::new()
         .route("/", get(|| async { asset(INDEX, "text/html; charset=utf-8") }))
         .route("/app.js", get(|| async { asset(SCRIPT, "text/javascript; charset=utf-8") }))
@@ -128,18 +136,23 @@ async fn state(State(app): State<App>) -> Response {
 }
 
 /// The page's live feed: everything at first, then what changed, at most every [`UPDATE_PERIOD`].
-async fn events(State(app): State<App>) -> Sse<impl futures_util::Stream<Item = Result<Event, Infallible>>> {
-    let start = (app.hub.clone(), app.hub.subscribe(), Seen::new(), true);
-    let stream = futures_util::stream::unfold(start, |(hub, mut changes, mut seen, first)| async move {
+async fn events(State(app): State<App>) -> Response {
+    let Ok(permit) = app.pages.clone().try_acquire_owned() else {
+        return (StatusCode::SERVICE_UNAVAILABLE, "too many pages follow this dashboard\n").into_response();
+    };
+    // The permit lives as long as the stream.
+    let start = (app.hub.clone(), app.hub.subscribe(), Seen::new(), true, permit);
+    let stream = futures_util::stream::unfold(start, |(hub, mut changes, mut seen, first, permit)| async move {
         if !first {
             changes.changed().await.ok()?;
             tokio::time::sleep(UPDATE_PERIOD).await;
             changes.borrow_and_update();
         }
         let update = hub.update_since(&mut seen);
-        Some((Ok(Event::default().event("update").data(update.to_string())), (hub, changes, seen, false)))
+        let event: Result<Event, Infallible> = Ok(Event::default().event("update").data(update.to_string()));
+        Some((event, (hub, changes, seen, false, permit)))
     });
-    Sse::new(stream).keep_alive(KeepAlive::default())
+    Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
 }
 
 #[derive(Deserialize)]

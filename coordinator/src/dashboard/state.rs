@@ -497,7 +497,9 @@ impl Board {
                 if let Some(r) = self.runs.get_mut(&run) {
                     r.gone = true;
                     if !r.ended() {
-                        let finished = r.status.as_ref().is_some_and(|s| s.finished);
+                        // Its last front says so too, should the last status have been dropped.
+                        let finished = r.status.as_ref().is_some_and(|s| s.finished)
+                            || r.front.as_ref().is_some_and(|f| f.finished);
                         r.phase = if finished { Phase::Finished } else { Phase::Lost };
                         self.changed(&run);
                     }

@@ -19,7 +19,7 @@ pub enum Sample {
 }
 
 /// Samples queued for the dashboard at most (status and front messages of a few seconds).
-pub const CAPACITY: usize = 1024;
+pub const CAPACITY: usize = 4096;
 
 static TAP: OnceLock<mpsc::Sender<Sample>> = OnceLock::new();
 

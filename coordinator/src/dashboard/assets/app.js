@@ -156,8 +156,8 @@ function render(study) {
 }
 
 function renderRunsTable(u, list) {
-  const head = el('tr', {}, ...['run', 'state', 'generation', 'evaluations', 'eval/s', 'hypervolume', 'feasible', 'workers']
-    .map((h, i) => el('th', { class: i >= 2 ? 'num' : '', text: h })));
+  const head = el('tr', {}, ...['run', 'state', 'generation', 'evaluations', 'eval/s', 'HV', 'feasible', 'workers']
+    .map((h, i) => el('th', { class: i >= 2 ? 'num' : '', text: h, title: h === 'HV' ? 'hypervolume' : '' })));
   const rows = list.map(r => {
     const s = r.status || {};
     const phase = s.stalled && r.phase === 'running' ? 'stalled' : r.phase;
