@@ -139,6 +139,62 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
     let studies = browser.eval("document.querySelectorAll('section.study').length");
     assert_eq!(studies, 2, "two studies side by side");
 
+    // What an engineer does with a front: its CSV is front.csv itself; hover, sort, parallel axes.
+    let semi = study_out.join("semi-active");
+    let semi_run = run_id(&semi);
+    let (code, csv) = http_get(http, &format!("/api/front.csv?run={semi_run}"), &listen);
+    assert_eq!((code, csv), (200, front_csv(&semi)), "the page's CSV is the run's front.csv");
+    let designs = front_json(&semi)["front"].as_array().unwrap().len();
+    browser.eval(&format!("document.querySelector('.tabs button[data-run=\"{semi_run}\"]').click()"));
+    let lines = format!("document.querySelectorAll('svg.parallel[data-run=\"{semi_run}\"] path.pc-line').length");
+    browser.wait_for(&format!("{lines} === {designs}"), &lines, LONG, "one line per design in parallel coordinates");
+    browser.eval(&format!(
+        "document.querySelector('svg.front circle.point[data-run=\"{semi_run}\"]').dispatchEvent(new MouseEvent('mousemove', {{bubbles: true, clientX: 50, clientY: 50}}))"
+    ));
+    let tip =
+        browser.eval("document.getElementById('tooltip').hidden ? '' : document.getElementById('tooltip').textContent");
+    let tip = tip.as_str().unwrap();
+    assert!(
+        tip.contains("max_seat_acc = ") && tip.contains("k_front = "),
+        "hover shows objectives and variables: {tip}"
+    );
+    // Sorted by max_roll (a header click), the first row has the smallest roll.
+    let roll = format!(
+        "[...document.querySelectorAll('table.front-rows[data-run=\"{semi_run}\"] thead th')].findIndex(t => t.textContent.startsWith('max_roll'))"
+    );
+    browser.eval(&format!(
+        "document.querySelectorAll('table.front-rows[data-run=\"{semi_run}\"] thead th')[{roll}].click()"
+    ));
+    let first = browser.eval(&format!(
+        "+document.querySelector('table.front-rows[data-run=\"{semi_run}\"] tbody tr').children[{roll}].textContent"
+    ));
+    let least = front_json(&semi)["front"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["objectives"]["max_roll"].as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    assert!((first.as_f64().unwrap() - least).abs() < 1e-4, "sorted by roll: {first} first, least {least}");
+
+    // A run whose coordinator dies is shown as lost, not as an error.
+    let killed_out = dir.join("killed");
+    let mut all = vec!["run", "--connect", &ep, "--quiet", "--out", killed_out.to_str().unwrap()];
+    all.extend(strs(&diag));
+    let killed = Proc::spawn("coordinator", &all, &dir, "coordinator-killed");
+    browser.wait_for(
+        "document.querySelectorAll('tr.run-row[data-phase=\"running\"]').length === 1",
+        "document.querySelectorAll('tr.run-row').length",
+        LONG,
+        "the third run under way",
+    );
+    killed.signal("KILL");
+    browser.wait_for(
+        "document.querySelectorAll('tr.run-row[data-phase=\"lost\"]').length === 1",
+        "[...document.querySelectorAll('tr.run-row')].map(r => r.dataset.phase)",
+        LONG,
+        "the killed run shown as lost",
+    );
+
     // Rubbish on the bus is counted, never shown.
     let before = browser.eval("+document.getElementById('malformed').textContent").as_u64().unwrap();
     put_on_bus(port, "suspension-opt/0123456789abcdef0123456789abcdef/status", b"{not json");
@@ -154,7 +210,7 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
         "two malformed statuses counted",
     );
     assert_eq!(browser.eval("document.querySelectorAll('img').length"), 0);
-    assert_eq!(browser.eval("document.querySelectorAll('tr.run-row').length"), 4, "no run made of rubbish");
+    assert_eq!(browser.eval("document.querySelectorAll('tr.run-row').length"), 5, "no run made of rubbish");
 
     // A click on a passive design: the dashboard simulates it; its responses beside the limits.
     let passive = run_id(&study_out.join("passive"));
