@@ -176,6 +176,21 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
         .fold(f64::INFINITY, f64::min);
     assert!((first.as_f64().unwrap() - least).abs() < 1e-4, "sorted by roll: {first} first, least {least}");
 
+    // A click on a passive design: the dashboard simulates it; its responses beside the limits.
+    let passive = run_id(&study_out.join("passive"));
+    browser.eval(&format!(
+        "document.querySelectorAll('svg.front circle.point[data-run=\"{passive}\"]')[3].dispatchEvent(new MouseEvent('click', {{bubbles: true}}))"
+    ));
+    browser.wait_for(
+        "document.querySelectorAll('svg.response path.trace').length === 10 && document.querySelectorAll('svg.response line.limit').length === 4",
+        "[...document.querySelectorAll('.responses')].map(e => e.hidden + ': ' + e.innerText.slice(0, 300))",
+        LONG,
+        "the time responses of the clicked design, with the limits",
+    );
+    let artifacts = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    browser.eval("document.getElementById('tooltip').hidden = true; window.scrollTo(0, 0)");
+    browser.screenshot(&artifacts.join("dashboard.png"));
+
     // A run whose coordinator dies is shown as lost, not as an error.
     let killed_out = dir.join("killed");
     let mut all = vec!["run", "--connect", &ep, "--quiet", "--out", killed_out.to_str().unwrap()];
@@ -212,20 +227,6 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
     assert_eq!(browser.eval("document.querySelectorAll('img').length"), 0);
     assert_eq!(browser.eval("document.querySelectorAll('tr.run-row').length"), 5, "no run made of rubbish");
 
-    // A click on a passive design: the dashboard simulates it; its responses beside the limits.
-    let passive = run_id(&study_out.join("passive"));
-    browser.eval(&format!(
-        "document.querySelectorAll('svg.front circle.point[data-run=\"{passive}\"]')[3].dispatchEvent(new MouseEvent('click', {{bubbles: true}}))"
-    ));
-    browser.wait_for(
-        "document.querySelectorAll('svg.response path.trace').length === 10 && document.querySelectorAll('svg.response line.limit').length === 4",
-        "[...document.querySelectorAll('.responses')].map(e => e.hidden + ': ' + e.innerText.slice(0, 300))",
-        LONG,
-        "the time responses of the clicked design, with the limits",
-    );
-    let artifacts = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    browser.eval("window.scrollTo(0, 0)");
-    browser.screenshot(&artifacts.join("dashboard.png"));
     // 800 px wide: nothing wider than the window.
     browser.resize(800, 900);
     browser.wait_for(

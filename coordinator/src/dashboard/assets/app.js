@@ -316,7 +316,9 @@ function renderParallel(u, r) {
     .concat(f.objectives.map((n, j) => ({ name: n, get: p => p.f[j], objective: true })));
   const w = Math.max(560, axes.length * 62), h = 250, m = { l: 34, r: 34, t: 22, b: 58 };
   const svg = sv('svg', { class: 'parallel', viewBox: `0 0 ${w} ${h}`, 'data-run': r.id });
+  // Not narrower than its names need, nor magnified beyond legibility in a wide card.
   svg.style.minWidth = `${w}px`;
+  svg.style.maxWidth = `${Math.round(w * 1.4)}px`;
   const X = i => m.l + i * (w - m.l - m.r) / Math.max(1, axes.length - 1);
   const ranges = axes.map(a => extent(f.points.map(a.get)));
   const Y = (i, v) => h - m.b - (v - ranges[i][0]) / (ranges[i][1] - ranges[i][0]) * (h - m.t - m.b);
