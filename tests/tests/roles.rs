@@ -121,6 +121,8 @@ fn secured_run(
     let observer = Client::connect(endpoint, Some(&role("observer"))).expect("the observer connects");
     let statuses =
         observer.rt.block_on(async { observer.session.declare_subscriber("suspension-opt/*/status").await }).unwrap();
+    let fronts =
+        observer.rt.block_on(async { observer.session.declare_subscriber("suspension-opt/*/front").await }).unwrap();
     let out = dir.join("bus");
     let coordinator_config = role("coordinator");
     let mut args = vec![
@@ -136,6 +138,12 @@ fn secured_run(
     let mut coordinator = Proc::spawn("coordinator", &args, dir, "coordinator");
     let impostor = Client::connect(endpoint, Some(&role("worker"))).expect("worker credentials connect");
     let real = impostor.wait_for_a_run();
+    // An observer (the dashboard) may ask a run for its problem.
+    let meta = observer.rt.block_on(async {
+        let replies = observer.session.get(format!("suspension-opt/{real}/meta")).await.unwrap();
+        replies.recv_async().await.ok().map(|r| r.result().is_ok())
+    });
+    assert_eq!(meta, Some(true), "the observer got the run's meta");
     let _fake = impostor.impersonate_a_coordinator(&real);
     for config in refused {
         assert!(Client::connect(endpoint, config.as_deref()).is_none(), "a client with {config:?} was let in");
@@ -161,6 +169,13 @@ fn secured_run(
         .collect();
     assert!(seen.iter().any(|s| s["finished"] == true && s["generation"] == 10), "the real status: {seen:?}");
     assert!(seen.iter().all(|s| s.get("forged").is_none()), "a forged status got through: {seen:?}");
+    // And its fronts: the last one is the front of the files.
+    let last_front: Option<serde_json::Value> = std::iter::from_fn(|| fronts.try_recv().ok().flatten())
+        .map(|s| serde_json::from_slice(&s.payload().to_bytes()).expect("JSON"))
+        .last();
+    let designs = front_json(&out)["front"].as_array().unwrap().len();
+    let last_front = last_front.expect("the observer saw fronts");
+    assert_eq!((last_front["finished"].clone(), last_front["total"].as_u64()), (true.into(), Some(designs as u64)));
 }
 
 #[test]

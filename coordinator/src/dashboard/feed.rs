@@ -96,14 +96,11 @@ fn ask_for_wanted(session: &zenoh::Session, hub: &Arc<Hub>) {
     }
 }
 
-/// A put as a sample; an oversized payload is not copied (it is refused by its size alone).
+/// A put as a sample; an oversized payload is not copied (it goes on empty, to be refused).
 fn put(sample: &zenoh::sample::Sample) -> Sample {
     let payload = sample.payload();
-    let bytes = if payload.len() > super::state::MAX_FRONT_BYTES {
-        vec![0; super::state::MAX_FRONT_BYTES + 1]
-    } else {
-        payload.to_bytes().into_owned()
-    };
+    let bytes =
+        if payload.len() > super::state::MAX_FRONT_BYTES { Vec::new() } else { payload.to_bytes().into_owned() };
     Sample::Put { key: sample.key_expr().as_str().to_string(), bytes }
 }
 

@@ -96,7 +96,11 @@ pub async fn serve(
         .route("/api/simulate", get(simulate_point))
         .layer(middleware::from_fn_with_state(app.clone(), guard))
         .with_state(app);
-    axum::serve(listener, router).with_graceful_shutdown(shutdown).await.context("the dashboard's server")
+    // Not a graceful shutdown: the pages' event streams never end by themselves.
+    tokio::select! {
+        served = axum::serve(listener, router) => served.context("the dashboard's server"),
+        () = shutdown => Ok(()),
+    }
 }
 
 fn asset(body: &'static str, content_type: &'static str) -> Response {

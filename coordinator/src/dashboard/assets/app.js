@@ -432,8 +432,16 @@ function responseChart(panel) {
 
 // ---- the feed --------------------------------------------------------------------------------
 
+let fresh = false; // the next update is a whole picture (the stream was (re)opened)
+
 function applyUpdate(update) {
   const touched = new Set();
+  if (fresh) {
+    // A restarted dashboard knows nothing of the runs it has not seen again.
+    fresh = false;
+    const ids = new Set(update.runs.map(v => v.id));
+    for (const [id, run] of runs) if (!ids.has(id)) { touched.add(studyOf(run)); runs.delete(id); }
+  }
   const bus = update.bus;
   document.getElementById('bus-dot').classList.toggle('on', !!bus.connected);
   document.getElementById('bus-text').textContent = bus.description || '';
@@ -456,6 +464,7 @@ function applyUpdate(update) {
 
 function connect() {
   const source = new EventSource('/api/events');
+  source.onopen = () => { fresh = true; };
   source.addEventListener('update', e => applyUpdate(JSON.parse(e.data)));
   source.onerror = () => {
     document.getElementById('bus-dot').classList.remove('on');
