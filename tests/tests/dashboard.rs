@@ -22,9 +22,14 @@ fn owned(v: &[&str]) -> Vec<String> {
 
 /// A GET on the dashboard with a Host header; (status code, body).
 fn http_get(port: u16, path: &str, host: &str) -> (u16, String) {
+    http(port, "GET", path, host)
+}
+
+fn http(port: u16, method: &str, path: &str, host: &str) -> (u16, String) {
     let mut stream = std::net::TcpStream::connect(("127.0.0.1", port)).expect("the dashboard accepts");
     stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").unwrap();
+    write!(stream, "{method} {path} HTTP/1.1\r\nHost: {host}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n")
+        .unwrap();
     let mut text = String::new();
     stream.read_to_string(&mut text).unwrap();
     let code = text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
@@ -48,8 +53,8 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
     let dir = scratch("dashboard");
     let port = free_port();
     let _router = router(port, &dir, "router");
-    let http = free_port();
-    let listen = format!("127.0.0.1:{http}");
+    let http_port = free_port();
+    let listen = format!("127.0.0.1:{http_port}");
     let ep = endpoint(port);
     let dashboard =
         Proc::spawn("coordinator", &["dashboard", "--connect", &ep, "--listen", &listen], &dir, "dashboard");
@@ -142,7 +147,7 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
     // What an engineer does with a front: its CSV is front.csv itself; hover, sort, parallel axes.
     let semi = study_out.join("semi-active");
     let semi_run = run_id(&semi);
-    let (code, csv) = http_get(http, &format!("/api/front.csv?run={semi_run}"), &listen);
+    let (code, csv) = http_get(http_port, &format!("/api/front.csv?run={semi_run}"), &listen);
     assert_eq!((code, csv), (200, front_csv(&semi)), "the page's CSV is the run's front.csv");
     let designs = front_json(&semi)["front"].as_array().unwrap().len();
     browser.eval(&format!("document.querySelector('.tabs button[data-run=\"{semi_run}\"]').click()"));
@@ -268,18 +273,18 @@ fn put_on_bus(port: u16, key: &str, bytes: &[u8]) {
 #[test]
 fn run_dashboard_serves_the_in_process_run_and_changes_nothing() {
     let dir = scratch("run-dashboard");
-    let http = free_port();
+    let http_port = free_port();
     let args = owned(&["--problem", "zdt1", "--pop", "20", "--generations", "400", "--seed", "33"]);
     let out = dir.join("bus");
-    let listen = format!("127.0.0.1:{http}");
+    let listen = format!("127.0.0.1:{http_port}");
     let mut all = vec!["run", "--quiet", "--out", out.to_str().unwrap(), "--dashboard", &listen];
     all.extend(strs(&args));
     let mut coordinator = Proc::spawn("coordinator", &all, &dir, "coordinator");
-    let host = format!("127.0.0.1:{http}");
+    let host = format!("127.0.0.1:{http_port}");
     let deadline = Instant::now() + LONG;
     let seen = loop {
-        if std::net::TcpStream::connect(("127.0.0.1", http)).is_ok() {
-            let (code, body) = http_get(http, "/api/state", &host);
+        if std::net::TcpStream::connect(("127.0.0.1", http_port)).is_ok() {
+            let (code, body) = http_get(http_port, "/api/state", &host);
             assert_eq!(code, 200, "{body}");
             let state: serde_json::Value = serde_json::from_str(&body).unwrap();
             if let Some(run) = state["runs"].as_array().and_then(|r| r.first()).filter(|r| !r["status"].is_null()) {
@@ -294,10 +299,13 @@ fn run_dashboard_serves_the_in_process_run_and_changes_nothing() {
         std::thread::sleep(Duration::from_millis(20));
     };
     assert_eq!(seen["status"]["problem"], "zdt1", "{seen}");
-    let (code, page) = http_get(http, "/", &host);
+    let (code, page) = http_get(http_port, "/", &host);
     assert!(code == 200 && page.contains("<script src=\"/app.js\">"), "{code}");
-    let (code, _) = http_get(http, "/", "attacker.example");
+    let (code, _) = http_get(http_port, "/", "attacker.example");
     assert_eq!(code, 421, "another host name (DNS rebinding) is refused");
+    for (method, path) in [("POST", "/"), ("PUT", "/api/state"), ("DELETE", "/api/events")] {
+        assert_eq!(http(http_port, method, path, &host).0, 405, "{method} {path}: read-only");
+    }
     assert_eq!(coordinator.wait(LONG), Some(0), "{}", coordinator.log_text());
     assert_eq!(front_csv(&out), direct_front(&strs(&args), &dir.join("direct")));
 }
