@@ -87,24 +87,6 @@ pub mod keys {
     pub fn status(run: &str) -> String {
         format!("{ROOT}/{run}/status")
     }
-
-    /// Where the coordinator publishes the run's current front as JSON (at most once a second,
-    /// when it changed), and answers queries with the latest one.
-    pub fn front(run: &str) -> String {
-        format!("{ROOT}/{run}/front")
-    }
-
-    /// Matches the key `leaf` (`status`, `front`) of every run.
-    pub fn of_every_run(leaf: &str) -> String {
-        format!("{ROOT}/*/{leaf}")
-    }
-
-    /// The run id and the leaf of a key `ROOT/RUN/LEAF`, if the run id is valid.
-    pub fn run_and_leaf(key: &str) -> Option<(&str, &str)> {
-        let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
-        let (run, leaf) = rest.split_once('/')?;
-        super::valid_run_id(run).then_some((run, leaf))
-    }
 }
 
 /// A run id is 32 lowercase hex digits (128 random bits).
@@ -420,8 +402,6 @@ mod tests {
         assert_eq!(keys::run_of_coordinator(&keys::coordinator(run)), Some(run));
         assert_eq!(keys::run_of_coordinator("suspension-opt/not-a-run/coordinator"), None);
         assert_eq!(keys::worker_of(&keys::worker(run, "h-1-2")), Some("h-1-2"));
-        assert_eq!(keys::run_and_leaf(&keys::front(run)), Some((run, "front")));
-        assert_eq!(keys::run_and_leaf("suspension-opt/zz/status"), None);
         assert!(!valid_run_id("0123"));
     }
 

@@ -12,6 +12,8 @@ use serde_json::Value;
 
 use common::protocol::keys;
 
+use crate::live::keys as live_keys;
+
 use crate::dashboard::tap;
 
 #[derive(Default)]
@@ -40,7 +42,7 @@ impl LivePublisher {
     ) -> Result<(Self, tokio::task::JoinHandle<()>)> {
         let latest = Arc::new(Mutex::new(Latest::default()));
         let queryable = session
-            .declare_queryable(keys::front(&run))
+            .declare_queryable(live_keys::front(&run))
             .complete(true)
             .with(zenoh::handlers::FifoChannel::new(64))
             .await
@@ -90,7 +92,7 @@ impl LivePublisher {
     pub fn front(&self, front: &Value) {
         let text = front.to_string();
         self.latest.lock().expect("live state lock").front = Some(text.clone());
-        self.put(keys::front(&self.run), text);
+        self.put(live_keys::front(&self.run), text);
     }
 
     /// The run is over (its evaluator is dropped).

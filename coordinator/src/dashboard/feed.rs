@@ -10,6 +10,8 @@ use tokio::sync::mpsc;
 use zenoh::sample::SampleKind;
 
 use common::protocol::keys;
+
+use crate::live::keys as live_keys;
 use worker::session::{BusOptions, Role};
 
 use super::Hub;
@@ -41,12 +43,12 @@ pub async fn from_bus(options: BusOptions, hub: Arc<Hub>) -> Result<()> {
         .await
         .map_err(zerr)?;
     let statuses = session
-        .declare_subscriber(keys::of_every_run("status"))
+        .declare_subscriber(live_keys::of_every_run("status"))
         .with(zenoh::handlers::FifoChannel::new(QUEUE))
         .await
         .map_err(zerr)?;
     let fronts = session
-        .declare_subscriber(keys::of_every_run("front"))
+        .declare_subscriber(live_keys::of_every_run("front"))
         .with(zenoh::handlers::FifoChannel::new(QUEUE))
         .await
         .map_err(zerr)?;
@@ -92,7 +94,7 @@ fn ask_for_wanted(session: &zenoh::Session, hub: &Arc<Hub>) {
         tokio::spawn(ask(session.clone(), keys::meta(&run), hub.clone(), run, true));
     }
     for run in fronts {
-        tokio::spawn(ask(session.clone(), keys::front(&run), hub.clone(), run, false));
+        tokio::spawn(ask(session.clone(), live_keys::front(&run), hub.clone(), run, false));
     }
 }
 

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use common::problems::ProblemSpec;
-use common::protocol::{self, Message, keys};
+use common::protocol::{self, Message};
+
+use crate::live::keys;
 
 use super::tap::Sample;
 
