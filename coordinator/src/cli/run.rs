@@ -34,6 +34,11 @@ pub struct RunArgs {
     /// Seed of the run's random stream.
     #[arg(long)]
     seed: Option<u64>,
+    /// Generations bred ahead, 0 (standard NSGA-II, the default) to 8: with N, up to N + 1
+    /// generations are evaluated at once, so workers do not wait at a generation's end. Same
+    /// seed, same front, whatever the workers; the search differs from N = 0.
+    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(u64).range(0..=crate::optimizer::MAX_PIPELINE as u64))]
+    pipeline: Option<u64>,
     /// SBX crossover probability per pair (default 0.9).
     #[arg(long, allow_hyphen_values = true)]
     p_c: Option<f64>,
@@ -96,6 +101,9 @@ pub struct RunArgs {
     /// Diagnostic problem: CPU time per evaluation, microseconds.
     #[arg(long, hide = true)]
     diagnostic_busy_us: Option<f64>,
+    /// Diagnostic problem: wall time per evaluation spent waiting (a remote machine's compute), us.
+    #[arg(long, hide = true)]
+    diagnostic_wait_us: Option<f64>,
     /// Diagnostic problem: the evaluating process aborts on designs with x1 below this.
     #[arg(long, hide = true)]
     diagnostic_abort_below: Option<f64>,
@@ -126,6 +134,7 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
         o.max_evaluations = args.max_evaluations;
     }
     set(&mut o.seed, args.seed);
+    set(&mut o.pipeline, args.pipeline.map(|n| n as usize));
     set(&mut o.crossover.probability, args.p_c);
     set(&mut o.crossover.eta, args.eta_c);
     if args.p_m.is_some() {
@@ -135,6 +144,7 @@ pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
     c.transport = args.transport.over(&c.transport);
     set(&mut c.diagnostic.n_vars, args.diagnostic_vars);
     set(&mut c.diagnostic.busy_us, args.diagnostic_busy_us);
+    set(&mut c.diagnostic.wait_us, args.diagnostic_wait_us);
     if args.diagnostic_abort_below.is_some() {
         c.diagnostic.abort_below = args.diagnostic_abort_below;
     }
