@@ -179,7 +179,7 @@ pub async fn serve(
             }
             Ok(RunEnd::Lost(unsent)) => {
                 warn!(run = %run, "lost the coordinator; looking for a run again");
-                carry = (!unsent.is_empty()).then(|| (run, unsent));
+                carry = (!unsent.is_empty()).then_some((run, unsent));
             }
             Err(RunError::Refused(reason)) => {
                 if options.run.is_some() || options.once {
