@@ -120,10 +120,10 @@ impl Prefetch {
 /// Every result not yet acknowledged, the lease being evaluated included (it is waited for: a
 /// coordinator that comes back takes its results).
 async fn undelivered(
-    unacked: VecDeque<Unacked>,
+    deliveries: Deliveries,
     evaluating: Option<tokio::task::JoinHandle<(LeaseId, Vec<ResultItem>, f64)>>,
 ) -> Vec<ResultBatch> {
-    let mut batches: Vec<ResultBatch> = unacked.into_iter().map(|u| u.batch).collect();
+    let mut batches = deliveries.into_batches();
     if let Some(task) = evaluating
         && let Ok((lease, items, _)) = task.await
     {
@@ -152,6 +152,72 @@ struct Unacked {
     carried: bool,
 }
 
+/// The results a worker has to hand in: each batch rides on one pull at a time until a reply
+/// acknowledges it (pure: the serve loop does the pulling).
+#[derive(Default)]
+pub(crate) struct Deliveries {
+    unacked: VecDeque<Unacked>,
+    /// A batch came in since the last pull: it goes out now, even while pulls are held back.
+    fresh: bool,
+}
+
+impl Deliveries {
+    pub(crate) fn new(carried_over: Vec<ResultBatch>) -> Self {
+        let fresh = !carried_over.is_empty();
+        Self { unacked: carried_over.into_iter().map(|batch| Unacked { batch, carried: false }).collect(), fresh }
+    }
+
+    /// A lease's results, ready to go.
+    pub(crate) fn push(&mut self, batch: ResultBatch) {
+        self.unacked.push_back(Unacked { batch, carried: false });
+        while self.unacked.len() > MAX_UNACKED {
+            self.unacked.pop_front();
+        }
+        self.fresh = true;
+    }
+
+    /// Some batch is waiting for a pull to carry it.
+    pub(crate) fn waiting(&self) -> bool {
+        self.unacked.iter().any(|u| !u.carried)
+    }
+
+    pub(crate) fn is_fresh(&self) -> bool {
+        self.fresh
+    }
+
+    /// The oldest batch no pull carries, now carried by the pull about to go.
+    pub(crate) fn take_for_pull(&mut self) -> Option<ResultBatch> {
+        self.fresh = false;
+        let u = self.unacked.iter_mut().find(|u| !u.carried)?;
+        u.carried = true;
+        Some(u.batch.clone())
+    }
+
+    /// A pull came back: what it carried may ride again, unless its reply acknowledged it.
+    pub(crate) fn pull_returned(&mut self, carried: Option<LeaseId>, acked: Option<LeaseId>) {
+        if let Some(u) = self.unacked.iter_mut().find(|u| Some(u.batch.lease) == carried) {
+            u.carried = false;
+        }
+        if let Some(acked) = acked {
+            self.unacked.retain(|u| u.batch.lease != acked);
+        }
+    }
+
+    /// A pull task failed, carrying something unknown: every batch may ride again (a result
+    /// handed in twice is counted, never recorded twice).
+    pub(crate) fn pull_failed(&mut self) {
+        self.unacked.iter_mut().for_each(|u| u.carried = false);
+    }
+
+    pub(crate) fn is_empty(&self) -> bool {
+        self.unacked.is_empty()
+    }
+
+    pub(crate) fn into_batches(self) -> Vec<ResultBatch> {
+        self.unacked.into_iter().map(|u| u.batch).collect()
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) async fn serve_run(
     session: &zenoh::Session,
@@ -176,13 +242,12 @@ pub(crate) async fn serve_run(
     let mut silent_since: Option<Instant> = None;
     let mut backoff = Duration::from_millis(50);
     let (mut last_lease, mut last_check) = (Instant::now(), Instant::now());
-    let mut unacked: VecDeque<Unacked> = carry.into_iter().map(|batch| Unacked { batch, carried: false }).collect();
+    let mut deliveries = Deliveries::new(carry);
     let mut queued: VecDeque<LeaseReply> = VecDeque::new();
     let mut evaluating: Option<tokio::task::JoinHandle<(LeaseId, Vec<ResultItem>, f64)>> = None;
     let mut pulls: JoinSet<PullDone> = JoinSet::new();
     // No pull before this (a `Wait`, or a backoff after no answer), unless results are ready.
     let mut quiet_until = Instant::now();
-    let mut results_ready = !unacked.is_empty();
     let mut prefetch = Prefetch::default();
     loop {
         if evaluating.is_none()
@@ -200,15 +265,10 @@ pub(crate) async fn serve_run(
         // than the round trip needs. Each batch rides on one pull at a time.
         let at_hand = queued.len() + usize::from(evaluating.is_some());
         let may_pull = Instant::now() >= quiet_until;
-        let uncarried = unacked.iter().position(|u| !u.carried);
-        let deliver = uncarried.is_some() && pulls.len() < 2 && (results_ready || may_pull);
+        let deliver = deliveries.waiting() && pulls.len() < 2 && (deliveries.is_fresh() || may_pull);
         let want_work = at_hand < prefetch.depth() && pulls.is_empty() && may_pull;
         if deliver || want_work {
-            results_ready = false;
-            let results = uncarried.map(|i| {
-                unacked[i].carried = true;
-                unacked[i].batch.clone()
-            });
+            let results = deliveries.take_for_pull();
             let carried = results.as_ref().map(|b| b.lease);
             let request = PullRequest {
                 worker: wid.to_string(),
@@ -227,8 +287,7 @@ pub(crate) async fn serve_run(
         }
         // Wake when the next pull is allowed, if one is wanted and none stops it.
         let at_hand = queued.len() + usize::from(evaluating.is_some());
-        let uncarried = unacked.iter().any(|u| !u.carried);
-        let wanted = (uncarried && pulls.len() < 2) || (pulls.is_empty() && at_hand < prefetch.depth());
+        let wanted = (deliveries.waiting() && pulls.len() < 2) || (pulls.is_empty() && at_hand < prefetch.depth());
         let wake =
             if wanted { quiet_until.saturating_duration_since(Instant::now()) } else { Duration::from_secs(3600) };
         tokio::select! {
@@ -244,23 +303,13 @@ pub(crate) async fn serve_run(
                 busy_seconds += seconds * threads.min(n) as f64;
                 n_evaluated += n as u64;
                 seconds_per_candidate = busy_seconds / n_evaluated.max(1) as f64;
-                unacked.push_back(Unacked { batch: ResultBatch { lease, items }, carried: false });
-                while unacked.len() > MAX_UNACKED {
-                    unacked.pop_front();
-                }
-                results_ready = true;
+                deliveries.push(ResultBatch { lease, items });
             }
             Some(joined) = pulls.join_next(), if !pulls.is_empty() => {
                 let Ok(PullDone { sent, carried, answer, warning }) = joined else {
-                    // A pull task that failed carried something unknown: any batch may ride again
-                    // (a result handed in twice is counted, not recorded twice).
-                    unacked.iter_mut().for_each(|u| u.carried = false);
+                    deliveries.pull_failed();
                     continue;
                 };
-                // What it carried is free to ride on the next pull (unless acknowledged below).
-                if let Some(u) = unacked.iter_mut().find(|u| Some(u.batch.lease) == carried) {
-                    u.carried = false;
-                }
                 if let Some((reason, text)) = warning {
                     warnings.warn(run, reason, || text);
                 }
@@ -274,9 +323,10 @@ pub(crate) async fn serve_run(
                     Err(_) => {
                         // No answer: the coordinator is gone, restarting, or the router is. Keep the
                         // results and ask again, unless the coordinator's token stays gone.
+                        deliveries.pull_returned(carried, None);
                         let since = *silent_since.get_or_insert_with(Instant::now);
                         if since.elapsed() > Duration::from_secs(3) && !coordinator_alive(session, run).await {
-                            return Ok(RunEnd::Lost(undelivered(unacked, evaluating).await));
+                            return Ok(RunEnd::Lost(undelivered(deliveries, evaluating).await));
                         }
                         quiet_until = Instant::now() + backoff;
                         backoff = (backoff * 2).min(Duration::from_secs(1));
@@ -289,9 +339,7 @@ pub(crate) async fn serve_run(
                     Message::Done(d) => d.acked,
                     _ => unreachable!("only these pass the filter in `pull`"),
                 };
-                if let Some(acked) = acked {
-                    unacked.retain(|u| u.batch.lease != acked);
-                }
+                deliveries.pull_returned(carried, acked);
                 match message {
                     Message::Lease(lease) => {
                         prefetch.pull_answered_with_lease(sent.elapsed().as_secs_f64());
@@ -313,10 +361,10 @@ pub(crate) async fn serve_run(
                         if idle && last_check.elapsed() > Duration::from_secs(10) {
                             last_check = Instant::now();
                             if !coordinator_alive(session, run).await {
-                                return Ok(RunEnd::Lost(undelivered(unacked, evaluating).await));
+                                return Ok(RunEnd::Lost(undelivered(deliveries, evaluating).await));
                             }
                             if last_lease.elapsed() > IDLE_BEFORE_LOOKING_ELSEWHERE
-                                && unacked.is_empty()
+                                && deliveries.is_empty()
                                 && options.run.is_none()
                                 && other_runs(session, run).await
                             {
@@ -383,6 +431,34 @@ async fn pull(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn batch(lease: u128) -> ResultBatch {
+        ResultBatch { lease: LeaseId(lease), items: vec![] }
+    }
+
+    #[test]
+    fn each_batch_rides_on_one_pull_at_a_time_until_a_reply_acknowledges_it() {
+        let mut d = Deliveries::new(vec![]);
+        assert!(!d.waiting() && !d.is_fresh() && d.take_for_pull().is_none());
+        d.push(batch(1));
+        d.push(batch(2));
+        assert!(d.is_fresh());
+        assert_eq!(d.take_for_pull().map(|b| b.lease), Some(LeaseId(1)), "oldest first");
+        assert!(!d.is_fresh(), "a pull went");
+        assert_eq!(d.take_for_pull().map(|b| b.lease), Some(LeaseId(2)), "the next pull carries the next batch");
+        assert!(!d.waiting() && d.take_for_pull().is_none(), "nothing rides twice at once");
+        d.pull_returned(Some(LeaseId(1)), Some(LeaseId(1)));
+        assert!(!d.waiting(), "acknowledged: gone");
+        d.pull_returned(Some(LeaseId(2)), None);
+        assert_eq!(d.take_for_pull().map(|b| b.lease), Some(LeaseId(2)), "no answer: it rides again");
+        d.pull_failed();
+        assert!(d.waiting(), "a failed pull task frees what it carried");
+        for lease in 3..10 {
+            d.push(batch(lease));
+        }
+        let kept: Vec<u128> = d.into_batches().iter().map(|b| b.lease.0).collect();
+        assert_eq!(kept, vec![6, 7, 8, 9], "bounded: the oldest give way");
+    }
 
     #[test]
     fn a_worker_keeps_one_lease_queued_and_more_when_its_round_trip_outlasts_a_lease() {
