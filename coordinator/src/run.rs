@@ -73,6 +73,10 @@ impl RunState {
 
 /// Hands the evaluator the candidates of generations made since the last call.
 fn submit_new(optimizer: &Nsga2, evaluator: &mut dyn Evaluator, submitted: &mut u32) -> Result<()> {
+    // Called once per result: asking (which copies every candidate in flight) waits for news.
+    if optimizer.generations_in_flight().all(|g| g <= *submitted) {
+        return Ok(());
+    }
     let oldest = optimizer.generation();
     let candidates = optimizer.ask();
     for generation in optimizer.generations_in_flight().filter(|g| *g > *submitted).collect::<Vec<_>>() {
