@@ -178,12 +178,17 @@ pub struct Status {
     pub bus: Option<BusView>,
 }
 
+/// A JSON message from the bus of at most `max` bytes, or why not (`what` names it).
+fn bounded_json<T: serde::de::DeserializeOwned>(bytes: &[u8], max: usize, what: &str) -> Result<T, String> {
+    if bytes.len() > max {
+        return Err(format!("{what} of {} bytes", bytes.len()));
+    }
+    serde_json::from_slice(bytes).map_err(|e| format!("{what}: {e}"))
+}
+
 impl Status {
     pub fn parse(bytes: &[u8]) -> Result<Status, String> {
-        if bytes.len() > MAX_STATUS_BYTES {
-            return Err(format!("status of {} bytes", bytes.len()));
-        }
-        let raw: RawStatus = serde_json::from_slice(bytes).map_err(|e| format!("status: {e}"))?;
+        let raw: RawStatus = bounded_json(bytes, MAX_STATUS_BYTES, "status")?;
         let bus = raw.bus.map(check_bus).transpose()?;
         let generation = count(raw.generation)?;
         let generations = count(raw.generations)?;
@@ -301,10 +306,7 @@ pub struct Front {
 
 impl Front {
     pub fn parse(bytes: &[u8]) -> Result<Front, String> {
-        if bytes.len() > MAX_FRONT_BYTES {
-            return Err(format!("front of {} bytes", bytes.len()));
-        }
-        let front: Front = serde_json::from_slice(bytes).map_err(|e| format!("front: {e}"))?;
+        let front: Front = bounded_json(bytes, MAX_FRONT_BYTES, "front")?;
         let names = [&front.variables, &front.objectives, &front.constraints];
         if names.iter().any(|n| n.len() > MAX_NAMES) || front.objectives.is_empty() {
             return Err("front: bad number of names".into());
