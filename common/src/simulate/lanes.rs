@@ -8,9 +8,16 @@ type Lanes = [f64; LANES];
 
 /// One value per lane, with element-wise arithmetic: the kernel is written on these so every
 /// operation is a short loop over lanes that the compiler turns into vector instructions.
+///
+/// Aligned to a cache line: a lane vector that straddles two lines costs two loads, and where the
+/// stack happened to put the kernels' arrays made the same binary up to 1.5x slower from one run
+/// to the next.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[repr(transparent)]
+#[repr(C, align(64))]
 pub(super) struct V(pub(super) Lanes);
+
+// `flat` relies on [V; N] being N * LANES contiguous f64: no padding inside or between lanes.
+const _: () = assert!(std::mem::size_of::<V>() == LANES * 8 && std::mem::align_of::<V>() == 64);
 
 impl V {
     pub(super) const ZERO: V = V([0.0; LANES]);
@@ -83,7 +90,8 @@ impl std::ops::Neg for V {
 /// contiguous memory (the compiler vectorises those directly instead of gathering).
 #[inline(always)]
 pub(super) fn flat<const N: usize>(values: &[V; N]) -> &[f64] {
-    // SAFETY: V is repr(transparent) over [f64; LANES], so [V; N] is N * LANES contiguous f64.
+    // SAFETY: V is repr(C) over [f64; LANES] with no padding (asserted above), so [V; N] is
+    // N * LANES contiguous f64, aligned for f64.
     unsafe { std::slice::from_raw_parts(values.as_ptr().cast::<f64>(), N * LANES) }
 }
 
