@@ -1,10 +1,11 @@
-//! The RK4 kernel gives the same bits on every vector unit this CPU has (AVX-512, AVX2, portable)
-//! and in every batch position: 1,000 random designs of each law, with and without the comfort
-//! metrics. Workers on unlike CPUs therefore return identical results.
+//! Both lane kernels (RK4, and the exact path of the linear laws) give the same bits on every
+//! vector unit this CPU has (AVX-512, AVX2, portable) and in every batch position: 1,000 random
+//! designs of each law and integrator, with and without the comfort metrics. Workers on unlike
+//! CPUs therefore return identical results.
 
 use common::design::{DesignSpace, SuspensionKind};
 use common::simulate::cpu::{SimdVariant, current, with_variant};
-use common::simulate::{Response, Scenario, simulate_batch};
+use common::simulate::{Integrator, Response, Scenario, SimSettings, simulate_batch};
 
 /// A design vector's worth of uniform numbers in [0, 1) (splitmix64: no dependency, any seed).
 fn uniforms(state: &mut u64, n: usize) -> Vec<f64> {
@@ -24,8 +25,9 @@ fn bits(r: &Response) -> Vec<u64> {
     r.peaks.iter().chain(r.sums.iter().flatten()).map(|v| v.to_bits()).chain([r.samples as u64]).collect()
 }
 
-/// One law: every variant against the portable one, then the widest in other batch positions.
-fn same_bits_everywhere(kind: SuspensionKind, seed: u64) {
+/// One law and integrator: every variant against the portable one, then the widest in other batch
+/// positions.
+fn same_bits_everywhere(kind: SuspensionKind, integrator: Integrator, seed: u64) {
     let variants = SimdVariant::available();
     assert!(variants.contains(&SimdVariant::Portable));
     eprintln!("variants on this CPU: {:?}", variants.iter().map(|v| v.name()).collect::<Vec<_>>());
@@ -41,7 +43,9 @@ fn same_bits_everywhere(kind: SuspensionKind, seed: u64) {
             })
             .collect();
         for comfort in [false, true] {
-            let prepared = Scenario::default().prepare().expect("the default scenario").with_comfort(comfort);
+            let scenario =
+                Scenario { sim: SimSettings { integrator, ..SimSettings::default() }, ..Scenario::default() };
+            let prepared = scenario.prepare().expect("the default scenario").with_comfort(comfort);
             let reference: Vec<Vec<u64>> = with_variant(SimdVariant::Portable, || {
                 simulate_batch(&prepared, kind, &designs).iter().map(bits).collect()
             });
@@ -71,15 +75,25 @@ fn same_bits_everywhere(kind: SuspensionKind, seed: u64) {
 
 #[test]
 fn passive_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
-    same_bits_everywhere(SuspensionKind::Passive, 2026);
+    same_bits_everywhere(SuspensionKind::Passive, Integrator::Rk4, 2026);
 }
 
 #[test]
 fn active_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
-    same_bits_everywhere(SuspensionKind::Active, 2027);
+    same_bits_everywhere(SuspensionKind::Active, Integrator::Rk4, 2027);
 }
 
 #[test]
 fn semi_active_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
-    same_bits_everywhere(SuspensionKind::SemiActive, 2028);
+    same_bits_everywhere(SuspensionKind::SemiActive, Integrator::Rk4, 2028);
+}
+
+#[test]
+fn the_exact_path_of_passive_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
+    same_bits_everywhere(SuspensionKind::Passive, Integrator::Exact, 2029);
+}
+
+#[test]
+fn the_exact_path_of_active_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
+    same_bits_everywhere(SuspensionKind::Active, Integrator::Exact, 2030);
 }

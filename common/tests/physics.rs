@@ -1,13 +1,14 @@
 //! The physics, proved: invariants of the matrices, energy, exact zeros, natural frequencies,
-//! signs, the control laws, convergence in dt, and RK4 against the exact discretisation.
+//! signs, the control laws, convergence in dt, and both lane kernels (RK4, and the exact path of
+//! the linear laws) against the exact discretisation one design at a time.
 
 use common::design::{SuspensionDesign, SuspensionKind};
 use common::metrics::{ConstraintSpec, Metric};
 use common::model::{FullCarModel, N_STATE, Vec16, dof};
 use common::road::{Bump, RoadProfile};
 use common::simulate::{
-    Integrator, PreparedScenario, Response, Scenario, SimSettings, channel, simulate_batch, simulate_traced,
-    state_derivative,
+    Integrator, PreparedScenario, Response, Scenario, SimSettings, channel, check_integrator, simulate_batch,
+    simulate_reference, simulate_traced, state_derivative,
 };
 use common::vehicle::VehicleParams;
 
@@ -275,11 +276,13 @@ fn semi_active_actuator_never_adds_energy() {
 
 #[test]
 fn halving_dt_changes_objectives_and_constraints_by_less_than_half_a_percent() {
-    for kind in SuspensionKind::ALL {
-        let coarse = run(&default_prepared(Integrator::Rk4), kind, &mid_with_gains());
-        let fine =
-            run(&prepared(RoadProfile::default_double_bump(), 5.0, 5e-4, Integrator::Rk4), kind, &mid_with_gains());
-        assert_close(&coarse, &fine, 5e-3, &format!("{kind} dt 1e-3 vs 5e-4"));
+    for integrator in [Integrator::Rk4, Integrator::Exact] {
+        for kind in SuspensionKind::ALL.into_iter().filter(|&k| check_integrator(k, integrator).is_ok()) {
+            let coarse = run(&default_prepared(integrator), kind, &mid_with_gains());
+            let fine =
+                run(&prepared(RoadProfile::default_double_bump(), 5.0, 5e-4, integrator), kind, &mid_with_gains());
+            assert_close(&coarse, &fine, 5e-3, &format!("{kind} {integrator:?} dt 1e-3 vs 5e-4"));
+        }
     }
 }
 
@@ -302,19 +305,30 @@ fn rk4_agrees_with_the_exact_discretisation() {
 
 #[test]
 fn a_design_gives_the_same_bits_in_any_batch_position() {
-    let prep = default_prepared(Integrator::Rk4);
+    same_bits_in_any_batch_position(&default_prepared(Integrator::Rk4));
+    same_bits_in_any_batch_position(&default_prepared(Integrator::Exact));
+    // A step too large for the lane series: such designs take the reference's discretisation.
+    same_bits_in_any_batch_position(&prepared(RoadProfile::default_double_bump(), 2.0, 8e-3, Integrator::Exact));
+}
+
+/// The laws the scenario's integrator can step.
+fn steppable(prep: &PreparedScenario) -> Vec<SuspensionKind> {
+    SuspensionKind::ALL.into_iter().filter(|&k| check_integrator(k, prep.scenario().sim.integrator).is_ok()).collect()
+}
+
+fn same_bits_in_any_batch_position(prep: &PreparedScenario) {
     let designs: Vec<SuspensionDesign> = (0..11)
         .map(|i| {
             SuspensionDesign { k_seat: 60_000.0 + 7_000.0 * i as f64, ..mid() }.with_gains(300.0 * i as f64, 4000.0)
         })
         .collect();
-    for kind in SuspensionKind::ALL {
-        let batch = simulate_batch(&prep, kind, &designs);
+    for kind in steppable(prep) {
+        let batch = simulate_batch(prep, kind, &designs);
         let mut reversed = designs.clone();
         reversed.reverse();
-        let back = simulate_batch(&prep, kind, &reversed);
+        let back = simulate_batch(prep, kind, &reversed);
         for (i, d) in designs.iter().enumerate() {
-            assert_eq!(batch[i], run(&prep, kind, d), "{kind} design {i}");
+            assert_eq!(batch[i], run(prep, kind, d), "{kind} design {i}");
             assert_eq!(batch[i], back[designs.len() - 1 - i]);
         }
     }
@@ -322,11 +336,83 @@ fn a_design_gives_the_same_bits_in_any_batch_position() {
 
 #[test]
 fn an_unstable_design_reports_nan_not_a_plausible_peak() {
-    let prep = default_prepared(Integrator::Rk4);
-    // negative damping everywhere is unstable
-    let d = SuspensionDesign { c: [-20_000.0; 4], ..mid() };
-    let r = run(&prep, SuspensionKind::Passive, &d);
-    assert!(r.peaks.iter().all(|p| p.is_nan()), "{:?}", r.peaks);
+    for integrator in [Integrator::Rk4, Integrator::Exact] {
+        let prep = default_prepared(integrator);
+        // negative damping everywhere is unstable
+        let d = SuspensionDesign { c: [-20_000.0; 4], ..mid() };
+        let r = run(&prep, SuspensionKind::Passive, &d);
+        assert!(r.peaks.iter().all(|p| p.is_nan()), "{integrator:?}: {:?}", r.peaks);
+    }
+}
+
+#[test]
+fn a_design_whose_discretisation_is_not_finite_reports_nan_and_leaves_its_batch_alone() {
+    let prep = default_prepared(Integrator::Exact).with_comfort(true);
+    // A spring of 1e300 N/m overflows the matrix exponential (through either route).
+    let absurd = SuspensionDesign { k: [1e300; 4], ..mid() };
+    let designs = [mid(), absurd, mid_with_gains()];
+    for kind in [SuspensionKind::Passive, SuspensionKind::Active] {
+        let batch = simulate_batch(&prep, kind, &designs);
+        assert!(
+            batch[1].peaks.iter().chain(batch[1].sums.iter().flatten()).all(|v| v.is_nan()),
+            "{kind}: {:?}",
+            batch[1]
+        );
+        assert_eq!(batch[0], run(&prep, kind, &designs[0]), "{kind}: a neighbour's result changed");
+        assert_eq!(batch[2], run(&prep, kind, &designs[2]), "{kind}: a neighbour's result changed");
+    }
+}
+
+/// splitmix64 uniforms in [0, 1).
+fn uniforms(state: &mut u64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|_| {
+            *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = *state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        })
+        .collect()
+}
+
+#[test]
+fn the_lane_exact_path_equals_the_one_design_reference_on_every_road() {
+    let mut roads: Vec<(String, RoadProfile)> =
+        common::road::PRESETS.iter().map(|&n| (n.to_string(), RoadProfile::preset(n).unwrap())).collect();
+    roads.push(("iso8608:C seed 5".into(), RoadProfile::iso8608("iso8608:C", 5).unwrap().unwrap()));
+    let mut state = 77;
+    let mut worst = 0.0f64;
+    for kind in [SuspensionKind::Passive, SuspensionKind::Active] {
+        let space = common::design::DesignSpace::paper(kind);
+        for (name, road) in &roads {
+            let prep = prepared(road.clone(), 5.0, 1e-3, Integrator::Exact).with_comfort(true);
+            let designs: Vec<_> = (0..64)
+                .map(|_| {
+                    let u = uniforms(&mut state, space.variables().len());
+                    space.decode(
+                        &space
+                            .variables()
+                            .iter()
+                            .zip(u)
+                            .map(|(v, u)| v.lower + u * (v.upper - v.lower))
+                            .collect::<Vec<_>>(),
+                    )
+                })
+                .collect();
+            for (design, fast) in designs.iter().zip(simulate_batch(&prep, kind, &designs)) {
+                let reference = simulate_reference(&prep, kind, design);
+                let values = |r: &Response| r.peaks.iter().chain(r.sums.iter().flatten()).copied().collect::<Vec<_>>();
+                for (i, (a, b)) in values(&fast).iter().zip(values(&reference)).enumerate() {
+                    // Relative to the value, or to 1e-12 of its channel's scale where it is ~0.
+                    let err = (a - b).abs() / b.abs().max(1e-12);
+                    worst = worst.max(err);
+                    assert!(err < 1e-9, "{kind} on {name}: value {i} is {a}, the reference {b} (relative {err:e})");
+                }
+            }
+        }
+    }
+    eprintln!("largest relative difference from the reference: {worst:e}");
 }
 
 #[test]
@@ -334,10 +420,13 @@ fn skipping_the_quiet_lead_in_changes_no_result() {
     // A start of -0.0 is not exactly rest to the kernel, so it steps the whole lead-in: the same
     // numbers either way (Response compares -0.0 and 0.0 as equal, as the metrics read them).
     let not_quite_rest = [-0.0; N_STATE];
-    for road in [RoadProfile::default_double_bump(), RoadProfile::preset("R4").unwrap()] {
-        let prep = prepared(road, 2.0, 1e-3, Integrator::Rk4).with_comfort(true);
+    for (road, integrator) in [RoadProfile::default_double_bump(), RoadProfile::preset("R4").unwrap()]
+        .into_iter()
+        .flat_map(|r| [(r.clone(), Integrator::Rk4), (r, Integrator::Exact)])
+    {
+        let prep = prepared(road, 2.0, 1e-3, integrator).with_comfort(true);
         assert!(prep.quiet_lead_in_steps() > 400, "R1 and R4 stay flat for 0.5 s");
-        for kind in SuspensionKind::ALL {
+        for kind in steppable(&prep) {
             let skipped = run(&prep, kind, &mid_with_gains());
             let (stepped, trace) = simulate_traced(&prep, kind, &mid_with_gains(), &not_quite_rest);
             assert_eq!(skipped, stepped, "{kind}");

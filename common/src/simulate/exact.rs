@@ -1,27 +1,22 @@
-//! Exact discretisation of a linear law (first-order hold of the road, matrix exponential of
-//! [`FullCarModel`]'s state space): an independent path through the model's matrices, the
-//! reference the RK4 kernel is checked against.
+//! Exact discretisation of a linear law, one design at a time (first-order hold of the road,
+//! nalgebra's matrix exponential of [`FullCarModel`]'s state space): an independent path through
+//! the model's matrices, the reference the RK4 kernel and the lane-wise exact path are checked
+//! against.
 
 use crate::design::{SuspensionDesign, SuspensionKind};
-use crate::model::{FullCarModel, N_DOF, N_STATE, Vec16, discretise_first_order_hold, dof};
+use crate::model::{FullCarModel, N_DOF, Vec16, discretise_first_order_hold, dof};
 use crate::vehicle::N_CORNERS;
 
-use super::{N_CHANNELS, PreparedScenario, Response, Trace, channel, sums};
+use super::{N_CHANNELS, PreparedScenario, Response, channel, sums};
 
-/// Exact discretisation of a linear law: an independent path through the matrices of
-/// [`FullCarModel`], used as the reference for the RK4 kernel.
-pub(super) fn simulate_exact(
-    prep: &PreparedScenario,
-    kind: SuspensionKind,
-    design: &SuspensionDesign,
-    x0: &[f64; N_STATE],
-    mut trace: Option<&mut Trace>,
-) -> Response {
+/// Exact discretisation of a linear law from rest: an independent path through the matrices of
+/// [`FullCarModel`], used as the reference for both kernels.
+pub(super) fn simulate_exact(prep: &PreparedScenario, kind: SuspensionKind, design: &SuspensionDesign) -> Response {
     let model = FullCarModel::new(&prep.scenario.vehicle, design);
     let (a, b) = model.state_space(kind);
     let (phi, gamma_now, gamma_next) = discretise_first_order_hold(&a, &b, prep.dt_s());
     let damping = model.closed_loop_damping(kind);
-    let mut x = Vec16::from_column_slice(x0);
+    let mut x = Vec16::zeros();
     let mut peaks = [0.0f64; N_CHANNELS];
     let mut seat_acc = Vec::with_capacity(prep.n_steps + 1);
     let mut tyre_sq = [0.0f64; N_CORNERS];
@@ -53,11 +48,6 @@ pub(super) fn simulate_exact(
         seat_acc.push(out[channel::SEAT_ACC]);
         for (i, &c) in channel::TYRE.iter().enumerate() {
             tyre_sq[i] += out[c] * out[c];
-        }
-        if let Some(t) = trace.as_deref_mut() {
-            t.t_s.push(k as f64 * prep.dt_s());
-            t.channels.push(out);
-            t.states.push(std::array::from_fn(|s| x[s]));
         }
         if k < prep.n_steps {
             let u_next = nalgebra::Vector4::from(prep.road_at_step(k + 1));

@@ -11,7 +11,7 @@ use super::lanes::{V, flat, flat_mut};
 use super::{LANES, N_CHANNELS, PreparedScenario, Response, Trace, channel, sums};
 
 /// Vehicle constants the kernel needs, with reciprocals precomputed.
-struct KernelConsts {
+pub(super) struct KernelConsts {
     alpha: [f64; N_CORNERS],
     beta: [f64; N_CORNERS],
     lever_pitch: [f64; N_CORNERS],
@@ -25,7 +25,7 @@ struct KernelConsts {
 }
 
 impl KernelConsts {
-    fn new(v: &VehicleParams) -> Self {
+    pub(super) fn new(v: &VehicleParams) -> Self {
         Self {
             alpha: v.pitch_levers(),
             beta: v.roll_levers(),
@@ -42,11 +42,11 @@ impl KernelConsts {
     }
 }
 
-type State = [V; N_STATE];
-type Outputs = [V; N_CHANNELS];
+pub(super) type State = [V; N_STATE];
+pub(super) type Outputs = [V; N_CHANNELS];
 
 /// Designs laid out one per lane.
-struct LaneDesigns {
+pub(super) struct LaneDesigns {
     k: [V; N_CORNERS],
     c: [V; N_CORNERS],
     g: [V; N_CORNERS],
@@ -58,7 +58,7 @@ struct LaneDesigns {
 
 impl LaneDesigns {
     /// Packs up to LANES designs; empty lanes repeat the last design (their results are dropped).
-    fn pack(designs: &[SuspensionDesign]) -> Self {
+    pub(super) fn pack(designs: &[SuspensionDesign]) -> Self {
         assert!(!designs.is_empty() && designs.len() <= LANES);
         let lanes =
             |f: &dyn Fn(&SuspensionDesign) -> f64| V(std::array::from_fn(|l| f(&designs[l.min(designs.len() - 1)])));
@@ -74,14 +74,14 @@ impl LaneDesigns {
     }
 }
 
-const LAW_PASSIVE: u8 = 0;
-const LAW_ACTIVE: u8 = 1;
+pub(super) const LAW_PASSIVE: u8 = 0;
+pub(super) const LAW_ACTIVE: u8 = 1;
 const LAW_SEMI_ACTIVE: u8 = 2;
 
 /// The equations of motion of model.md section 3, force by force, for every lane:
 /// writes x' into `dx` and, when `OUT`, the output channels into `out`.
 #[inline(always)]
-fn rhs<const LAW: u8, const OUT: bool>(
+pub(super) fn rhs<const LAW: u8, const OUT: bool>(
     kc: &KernelConsts,
     d: &LaneDesigns,
     x: &State,
@@ -147,11 +147,11 @@ fn rhs<const LAW: u8, const OUT: bool>(
 }
 
 /// Receives the state and outputs at every grid point (a trace keeps lane 0).
-trait Recorder {
+pub(super) trait Recorder {
     fn record(&mut self, k: usize, x: &State, out: &Outputs);
 }
 
-struct NoRecorder;
+pub(super) struct NoRecorder;
 impl Recorder for NoRecorder {
     #[inline(always)]
     fn record(&mut self, _: usize, _: &State, _: &Outputs) {}
@@ -166,7 +166,7 @@ impl Recorder for (&mut Trace, f64) {
 }
 
 #[inline(always)]
-fn update_peaks(peaks: &mut Outputs, out: &Outputs) {
+pub(super) fn update_peaks(peaks: &mut Outputs, out: &Outputs) {
     // Every channel but the last (actuator power) peaks in absolute value.
     let split = channel::ACTUATOR_POWER * LANES;
     let (peaks, out) = (flat_mut(peaks), flat(out));
@@ -189,20 +189,20 @@ fn axpy(x: &State, h: f64, k: &State) -> State {
 }
 
 /// The Wk filter's state and the comfort sums, lane by lane.
-struct ComfortLanes {
+pub(super) struct ComfortLanes {
     sections: [crate::comfort::Biquad; 4],
     z: [[V; 2]; 4],
-    sums: [V; sums::COUNT],
+    pub(super) sums: [V; sums::COUNT],
 }
 
 impl ComfortLanes {
-    fn new(dt_s: f64) -> Self {
+    pub(super) fn new(dt_s: f64) -> Self {
         Self { sections: crate::comfort::wk_digital(dt_s), z: [[V::ZERO; 2]; 4], sums: [V::ZERO; sums::COUNT] }
     }
 
     /// Adds one grid point (same arithmetic as `comfort::filter`, lane by lane).
     #[inline(always)]
-    fn add(&mut self, out: &Outputs) {
+    pub(super) fn add(&mut self, out: &Outputs) {
         let a = out[channel::SEAT_ACC];
         let mut y = a;
         for (s, z) in self.sections.iter().zip(self.z.iter_mut()) {

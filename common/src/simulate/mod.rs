@@ -1,12 +1,17 @@
-//! The simulator: fixed-step RK4 of the force-by-force equations for all three laws, many designs
-//! at once in SIMD lanes, plus the exact matrix-exponential discretisation of the linear laws.
+//! The simulator: many designs at once in SIMD lanes, stepped by fixed-step RK4 of the
+//! force-by-force equations (all laws; the default) or by the exact discretisation of the linear
+//! laws (passive, active; as fast, and exact for any step).
 //!
 //! # Layout
 //! - [`scenario`]: car, road, speed and time grid; the road sampled once per scenario.
 //! - `lanes`: one value per SIMD lane, with element-wise arithmetic.
-//! - `kernel`: the RK4 kernel, force by force, and its CPU dispatch.
-//! - [`cpu`]: which vector unit the kernel runs on (the widest, or forced by `SUSPENSION_SIMD`).
-//! - `exact`: the exact integrator of the linear laws (the reference the kernel is checked against).
+//! - `kernel`: the equations of motion force by force, the RK4 kernel and its CPU dispatch.
+//! - `linear`: the exact path of the linear laws, lane by lane, and its CPU dispatch.
+//! - `peak` and `work`: the measured FMA peak of one core and the flops of one simulation, for
+//!   the Gflop/s of `coordinator bench`.
+//! - [`cpu`]: which vector unit the kernels run on (the widest, or forced by `SUSPENSION_SIMD`).
+//! - `exact`: the exact integrator one design at a time through [`crate::model`]'s matrices: the
+//!   independent reference both kernels are checked against.
 //!
 //! The RK4 kernel keeps one design per lane (structure of arrays), so a design's arithmetic does not
 //! depend on its lane, its batch or the CPU's vector width: the same design gives the same bits in
@@ -17,14 +22,19 @@ pub mod cpu;
 mod exact;
 mod kernel;
 mod lanes;
+mod linear;
+mod peak;
 pub mod scenario;
+mod work;
 
 use serde::{Deserialize, Serialize};
 
 use crate::design::{SuspensionDesign, SuspensionKind};
 use crate::model::N_STATE;
 use crate::vehicle::{N_CORNERS, VehicleParams};
+pub use peak::fma_peak_flops;
 pub use scenario::{Integrator, PreparedScenario, Scenario, ScenarioError, SimSettings};
+pub use work::flops_per_simulation;
 
 /// Designs simulated together, one per SIMD lane.
 pub const LANES: usize = 8;
@@ -102,12 +112,20 @@ pub struct Trace {
 /// Panics if `prep.scenario.sim.integrator` is `Exact` with the semi-active law; callers check
 /// that combination with [`check_integrator`] when reading the configuration.
 pub fn simulate_batch(prep: &PreparedScenario, kind: SuspensionKind, designs: &[SuspensionDesign]) -> Vec<Response> {
+    if designs.is_empty() {
+        return Vec::new();
+    }
     match prep.scenario.sim.integrator {
         Integrator::Rk4 => kernel::simulate(prep, kind, designs),
-        Integrator::Exact => {
-            designs.iter().map(|d| exact::simulate_exact(prep, kind, d, &[0.0; N_STATE], None)).collect()
-        }
+        Integrator::Exact => linear::simulate(prep, kind, designs),
     }
+}
+
+/// The exact integrator one design at a time through [`crate::model::FullCarModel`]'s matrices
+/// and a general matrix exponential: the independent reference the lane kernels are checked
+/// against (linear laws only; every metric, comfort sums included).
+pub fn simulate_reference(prep: &PreparedScenario, kind: SuspensionKind, design: &SuspensionDesign) -> Response {
+    exact::simulate_exact(prep, kind, design)
 }
 
 /// Refuses an integrator that cannot step the given law.
@@ -136,7 +154,7 @@ pub fn simulate_traced(
     };
     let response = match prep.scenario.sim.integrator {
         Integrator::Rk4 => kernel::simulate_traced(prep, kind, design, x0, &mut trace),
-        Integrator::Exact => exact::simulate_exact(prep, kind, design, x0, Some(&mut trace)),
+        Integrator::Exact => linear::simulate_traced(prep, kind, design, x0, &mut trace),
     };
     (response, trace)
 }

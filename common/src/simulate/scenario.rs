@@ -13,8 +13,8 @@ pub enum Integrator {
     /// Classical fixed-step Runge-Kutta 4 (all laws).
     #[default]
     Rk4,
-    /// Exact discretisation by matrix exponential with first-order-hold road input
-    /// (passive and active only; the reference the RK4 kernel is checked against).
+    /// Exact discretisation with a first-order-hold road input (passive and active only): the
+    /// matrix exponential of each design, then one matrix-vector product per step.
     Exact,
 }
 
@@ -130,6 +130,12 @@ impl PreparedScenario {
     /// Road heights at grid point k (t = k dt).
     pub fn road_at_step(&self, k: usize) -> [f64; N_CORNERS] {
         self.road_half_steps[2 * k]
+    }
+
+    /// Whether step k (from t_k to t_k + dt) sees an exactly flat road at both ends, where the exact
+    /// path skips its input terms.
+    pub fn step_is_flat(&self, k: usize) -> bool {
+        [2 * k, 2 * k + 2].iter().all(|&i| self.road_half_steps[i].iter().all(|&h| h == 0.0))
     }
 
     /// The number of leading steps whose road input is exactly zero at every point a step reads

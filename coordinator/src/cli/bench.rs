@@ -11,7 +11,9 @@ use anyhow::Context;
 use common::design::{DesignSpace, SuspensionKind};
 use common::metrics::{ConstraintSpec, Metric};
 use common::problems::{Diagnostic, Evaluation, Problem, ProblemSpec, Scores, SuspensionSpec};
-use common::simulate::{Scenario, simulate_batch};
+use common::simulate::{
+    Integrator, Scenario, SimSettings, check_integrator, flops_per_simulation, fma_peak_flops, simulate_batch,
+};
 
 use crate::bus::ProblemShape;
 use crate::config::RunConfig;
@@ -63,36 +65,67 @@ fn median_seconds(repeat: usize, mut f: impl FnMut()) -> f64 {
     times[times.len() / 2]
 }
 
-/// Flops of one RK4 step of one design, counted from the kernel (a fused multiply-add counts 2).
-const FLOPS_PER_STEP: f64 = 640.0;
+/// One-core targets per law (issue 15), evaluations/s.
+fn target_per_second(kind: SuspensionKind) -> f64 {
+    match kind {
+        SuspensionKind::Passive => 20_000.0,
+        SuspensionKind::Active => 18_000.0,
+        SuspensionKind::SemiActive => 8_000.0,
+    }
+}
 
 fn bench_simulator(args: &BenchArgs) -> Result<()> {
-    let prepared = Scenario::default().prepare()?;
+    let peak = fma_peak_flops(20_000_000, args.repeat);
+    let scenario =
+        |integrator| Scenario { sim: SimSettings { integrator, ..SimSettings::default() }, ..Scenario::default() };
+    let steps = scenario(Integrator::Rk4).prepare()?.n_steps();
     println!(
-        "simulator: one thread, road R1, 5 s at dt = 1 ms ({} RK4 steps), {} random designs per kind, median of {}",
-        prepared.n_steps(),
+        "simulator: one thread on {}, road R1, 5 s at dt = 1 ms ({steps} steps), {} random designs per law, median of {}",
+        common::simulate::cpu::current().name(),
         args.designs,
         args.repeat
     );
-    println!("| suspension | evaluations/s | us/evaluation | Gflop/s |");
-    println!("|---|---|---|---|");
+    println!(
+        "measured FMA peak of this core: {:.1} Gflop/s (16 independent lane FMAs, best of {})",
+        peak / 1e9,
+        args.repeat
+    );
+    println!("| law | integrator | evaluations/s | us/evaluation | Gflop/s | of FMA peak | target |");
+    println!("|---|---|---|---|---|---|---|");
     let mut rng = RandomStream::new(2026);
     for kind in SuspensionKind::ALL {
         let space = DesignSpace::paper(kind);
         let designs: Vec<_> = (0..args.designs)
             .map(|_| space.decode(&space.variables().iter().map(|v| rng.uniform(v.lower, v.upper)).collect::<Vec<_>>()))
             .collect();
-        let seconds = median_seconds(args.repeat, || {
-            assert_eq!(simulate_batch(&prepared, kind, &designs).len(), designs.len());
-        });
-        let per_second = designs.len() as f64 / seconds;
-        println!(
-            "| {kind} | {per_second:.0} | {:.1} | {:.1} |",
-            1e6 / per_second,
-            per_second * prepared.n_steps() as f64 * FLOPS_PER_STEP / 1e9
-        );
+        for integrator in [Integrator::Rk4, Integrator::Exact] {
+            if check_integrator(kind, integrator).is_err() {
+                continue;
+            }
+            let prepared = scenario(integrator).prepare()?;
+            let seconds = median_seconds(args.repeat, || {
+                assert_eq!(simulate_batch(&prepared, kind, &designs).len(), designs.len());
+            });
+            let per_second = designs.len() as f64 / seconds;
+            let flops = per_second * flops_per_simulation(&prepared, kind);
+            println!(
+                "| {kind} | {} | {per_second:.0} | {:.1} | {:.1} | {:.0} % | >= {:.0} |",
+                integrator_name(integrator),
+                1e6 / per_second,
+                flops / 1e9,
+                100.0 * flops / peak,
+                target_per_second(kind)
+            );
+        }
     }
     Ok(())
+}
+
+fn integrator_name(integrator: Integrator) -> &'static str {
+    match integrator {
+        Integrator::Rk4 => "rk4",
+        Integrator::Exact => "exact",
+    }
 }
 
 /// The optimizer's own time per generation on a trivial problem (F = (x0, 1 - x0 + x1), 30 vars).
