@@ -126,11 +126,8 @@ pub(super) fn rhs<const LAW: u8, const OUT: bool>(
     let [f11, f12, f21, f22] = corner_force;
     let acc_seat = -seat_force * kc.inv_m_c;
     let acc_body = (seat_force - (f11 + f12 + f21 + f22)) * kc.inv_m_s;
-    let moment = |lever: &[f64; N_CORNERS], seat: V| {
-        f22.mul_add_s(lever[3], f21.mul_add_s(lever[2], f12.mul_add_s(lever[1], f11.mul_add_s(lever[0], seat))))
-    };
-    let acc_pitch = moment(&kc.lever_pitch, -(d.r_x * seat_force)) * kc.inv_i_sy;
-    let acc_roll = moment(&kc.lever_roll, d.r_y * seat_force) * kc.inv_i_sx;
+    let acc_pitch = moment(&corner_force, &kc.lever_pitch, -(d.r_x * seat_force)) * kc.inv_i_sy;
+    let acc_roll = moment(&corner_force, &kc.lever_roll, d.r_y * seat_force) * kc.inv_i_sx;
     dx[VEL + dof::SEAT] = acc_seat;
     dx[VEL + dof::BODY] = acc_body;
     dx[VEL + dof::PITCH] = acc_pitch;
@@ -144,6 +141,16 @@ pub(super) fn rhs<const LAW: u8, const OUT: bool>(
         out[channel::PITCH] = theta;
         out[channel::ACTUATOR_POWER] = power_in;
     }
+}
+
+/// The generalised moment of the corner forces about one axis, plus the seat's share. A function
+/// marked inline, not a closure: a closure is a function of its own that the compiler may leave
+/// outside the vector-unit build, and then its fused multiply-adds run one lane at a time through
+/// libm (seen in an experiment with 16 lanes, where that took two thirds of the kernel's time).
+#[inline(always)]
+fn moment(corner_force: &[V; N_CORNERS], lever: &[f64; N_CORNERS], seat: V) -> V {
+    let [f11, f12, f21, f22] = *corner_force;
+    f22.mul_add_s(lever[3], f21.mul_add_s(lever[2], f12.mul_add_s(lever[1], f11.mul_add_s(lever[0], seat))))
 }
 
 /// Receives the state and outputs at every grid point (a trace keeps lane 0).

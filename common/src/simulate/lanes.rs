@@ -69,7 +69,7 @@ macro_rules! lane_op {
             type Output = V;
             #[inline(always)]
             fn $method(self, o: f64) -> V {
-                V(self.0.map(|a| a $op o))
+                V(std::array::from_fn(|l| self.0[l] $op o))
             }
         }
     };
@@ -82,7 +82,7 @@ impl std::ops::Neg for V {
     type Output = V;
     #[inline(always)]
     fn neg(self) -> V {
-        V(self.0.map(|a| -a))
+        V(std::array::from_fn(|l| -self.0[l]))
     }
 }
 
