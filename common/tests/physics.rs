@@ -12,6 +12,9 @@ use common::simulate::{
 };
 use common::vehicle::VehicleParams;
 
+mod support;
+use support::uniforms;
+
 fn mid() -> SuspensionDesign {
     SuspensionDesign::mid_range()
 }
@@ -361,19 +364,6 @@ fn a_design_whose_discretisation_is_not_finite_reports_nan_and_leaves_its_batch_
         assert_eq!(batch[0], run(&prep, kind, &designs[0]), "{kind}: a neighbour's result changed");
         assert_eq!(batch[2], run(&prep, kind, &designs[2]), "{kind}: a neighbour's result changed");
     }
-}
-
-/// splitmix64 uniforms in [0, 1).
-fn uniforms(state: &mut u64, n: usize) -> Vec<f64> {
-    (0..n)
-        .map(|_| {
-            *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = *state;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-        })
-        .collect()
 }
 
 #[test]

@@ -81,7 +81,7 @@ const LAW_SEMI_ACTIVE: u8 = 2;
 /// The equations of motion of model.md section 3, force by force, for every lane:
 /// writes x' into `dx` and, when `OUT`, the output channels into `out`.
 #[inline(always)]
-pub(super) fn rhs<const LAW: u8, const OUT: bool>(
+fn rhs<const LAW: u8, const OUT: bool>(
     kc: &KernelConsts,
     d: &LaneDesigns,
     x: &State,
@@ -173,7 +173,7 @@ impl Recorder for (&mut Trace, f64) {
 }
 
 #[inline(always)]
-pub(super) fn update_peaks(peaks: &mut Outputs, out: &Outputs) {
+fn update_peaks(peaks: &mut Outputs, out: &Outputs) {
     // Every channel but the last (actuator power) peaks in absolute value.
     let split = channel::ACTUATOR_POWER * LANES;
     let (peaks, out) = (flat_mut(peaks), flat(out));
@@ -196,20 +196,20 @@ fn axpy(x: &State, h: f64, k: &State) -> State {
 }
 
 /// The Wk filter's state and the comfort sums, lane by lane.
-pub(super) struct ComfortLanes {
+struct ComfortLanes {
     sections: [crate::comfort::Biquad; 4],
     z: [[V; 2]; 4],
-    pub(super) sums: [V; sums::COUNT],
+    sums: [V; sums::COUNT],
 }
 
 impl ComfortLanes {
-    pub(super) fn new(dt_s: f64) -> Self {
+    fn new(dt_s: f64) -> Self {
         Self { sections: crate::comfort::wk_digital(dt_s), z: [[V::ZERO; 2]; 4], sums: [V::ZERO; sums::COUNT] }
     }
 
     /// Adds one grid point (same arithmetic as `comfort::filter`, lane by lane).
     #[inline(always)]
-    pub(super) fn add(&mut self, out: &Outputs) {
+    fn add(&mut self, out: &Outputs) {
         let a = out[channel::SEAT_ACC];
         let mut y = a;
         for (s, z) in self.sections.iter().zip(self.z.iter_mut()) {
@@ -229,6 +229,63 @@ impl ComfortLanes {
     }
 }
 
+/// What a kernel keeps of the grid: each point's outputs into the peaks, the comfort sums and the
+/// recorder, the same in both integrators.
+pub(super) struct GridRecord<'r, R: Recorder> {
+    out: Outputs,
+    peaks: Outputs,
+    comfort: ComfortLanes,
+    rec: &'r mut R,
+}
+
+impl<'r, R: Recorder> GridRecord<'r, R> {
+    #[inline(always)]
+    pub(super) fn new(prep: &PreparedScenario, rec: &'r mut R) -> Self {
+        Self { out: [V::ZERO; N_CHANNELS], peaks: [V::ZERO; N_CHANNELS], comfort: ComfortLanes::new(prep.dt_s()), rec }
+    }
+
+    /// The first grid points a simulation from rest skips: exactly at rest, every output exactly
+    /// zero, so only a trace sees them.
+    #[inline(always)]
+    pub(super) fn at_rest(&mut self, steps: std::ops::Range<usize>, x: &State) {
+        for k in steps {
+            self.rec.record(k, x, &self.out);
+        }
+    }
+
+    /// Grid point k at state x: its outputs (and x' into `dx` on the way) into the peaks, the sums
+    /// and the recorder.
+    #[inline(always)]
+    pub(super) fn sample<const LAW: u8, const COMFORT: bool>(
+        &mut self,
+        kc: &KernelConsts,
+        d: &LaneDesigns,
+        k: usize,
+        x: &State,
+        road: &[f64; N_CORNERS],
+        dx: &mut State,
+    ) {
+        rhs::<LAW, true>(kc, d, x, road, dx, &mut self.out);
+        update_peaks(&mut self.peaks, &self.out);
+        if COMFORT {
+            self.comfort.add(&self.out);
+        }
+        self.rec.record(k, x, &self.out);
+    }
+
+    /// The peaks and sums per lane; a lane that blew up (`failed`) reports NaN, never a
+    /// plausible-looking peak.
+    #[inline(always)]
+    pub(super) fn finish(mut self, failed: impl Fn(usize) -> bool) -> (Outputs, [V; sums::COUNT]) {
+        for l in (0..LANES).filter(|&l| failed(l)) {
+            for v in self.peaks.iter_mut().chain(self.comfort.sums.iter_mut()) {
+                v.0[l] = f64::NAN;
+            }
+        }
+        (self.peaks, self.comfort.sums)
+    }
+}
+
 /// RK4 over the whole grid for up to LANES designs; returns the peaks and sums per lane.
 #[inline(always)]
 fn rk4_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
@@ -243,25 +300,16 @@ fn rk4_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     let mut x = *x0;
     let (mut k1, mut k2, mut k3, mut k4) =
         ([V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE]);
-    let mut out = [V::ZERO; N_CHANNELS];
     let mut scratch = [V::ZERO; N_CHANNELS];
-    let mut peaks = [V::ZERO; N_CHANNELS];
-    let mut comfort = ComfortLanes::new(h);
+    let mut grid = GridRecord::new(prep, rec);
     let road = &prep.road_half_steps;
     // From exact rest on a road still flat the car stays exactly at rest, every output exactly
     // zero (peaks, filter and sums unchanged): those steps are skipped, bit for bit.
     let at_rest = flat(x0).iter().all(|s| s.to_bits() == 0);
     let first = if at_rest { prep.quiet_lead_in_steps() } else { 0 };
-    for k in 0..first {
-        rec.record(k, &x, &out);
-    }
+    grid.at_rest(0..first, &x);
     for k in first..prep.n_steps {
-        rhs::<LAW, true>(kc, d, &x, &road[2 * k], &mut k1, &mut out);
-        update_peaks(&mut peaks, &out);
-        if COMFORT {
-            comfort.add(&out);
-        }
-        rec.record(k, &x, &out);
+        grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k], &mut k1);
         rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k1), &road[2 * k + 1], &mut k2, &mut scratch);
         rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k2), &road[2 * k + 1], &mut k3, &mut scratch);
         rhs::<LAW, false>(kc, d, &axpy(&x, h, &k3), &road[2 * k + 2], &mut k4, &mut scratch);
@@ -270,21 +318,8 @@ fn rk4_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
             *x = h6.mul_add((f2[i] + f3[i]).mul_add(2.0, f1[i] + f4[i]), *x);
         }
     }
-    rhs::<LAW, true>(kc, d, &x, &road[2 * prep.n_steps], &mut k1, &mut out);
-    update_peaks(&mut peaks, &out);
-    if COMFORT {
-        comfort.add(&out);
-    }
-    rec.record(prep.n_steps, &x, &out);
-    // A run that blew up reports NaN, never a plausible-looking peak.
-    for l in 0..LANES {
-        if !x.iter().all(|s| s.0[l].is_finite()) {
-            for v in peaks.iter_mut().chain(comfort.sums.iter_mut()) {
-                v.0[l] = f64::NAN;
-            }
-        }
-    }
-    (peaks, comfort.sums)
+    grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps], &mut k1);
+    grid.finish(|l| !x.iter().all(|s| s.0[l].is_finite()))
 }
 
 macro_rules! with_law {
@@ -300,38 +335,47 @@ macro_rules! with_law {
     };
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
-fn rk4_lanes_avx512<const LAW: u8, const COMFORT: bool, R: Recorder>(
-    prep: &PreparedScenario,
-    kc: &KernelConsts,
-    d: &LaneDesigns,
-    x0: &State,
-    rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
-    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
-}
+/// Defines a kernel's three builds, each calling `$kernel`: `$avx512` and `$avx2` with those
+/// vector units enabled (so that the lane loops inlined into them become their instructions), and
+/// `$portable` for any CPU.
+macro_rules! vector_unit_builds {
+    ($kernel:ident => $avx512:ident, $avx2:ident, $portable:ident, ($($arg:ident: $ty:ty),*)) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+        fn $avx512<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> (Outputs, [V; sums::COUNT]) {
+            $kernel::<LAW, COMFORT, R>($($arg),*)
+        }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn rk4_lanes_avx2<const LAW: u8, const COMFORT: bool, R: Recorder>(
-    prep: &PreparedScenario,
-    kc: &KernelConsts,
-    d: &LaneDesigns,
-    x0: &State,
-    rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
-    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
-}
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        fn $avx2<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> (Outputs, [V; sums::COUNT]) {
+            $kernel::<LAW, COMFORT, R>($($arg),*)
+        }
 
-fn rk4_portable<const LAW: u8, const COMFORT: bool, R: Recorder>(
+        fn $portable<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> (Outputs, [V; sums::COUNT]) {
+            $kernel::<LAW, COMFORT, R>($($arg),*)
+        }
+    };
+}
+pub(super) use vector_unit_builds;
+
+vector_unit_builds!(rk4_lanes => rk4_lanes_avx512, rk4_lanes_avx2, rk4_portable,
+    (prep: &PreparedScenario, kc: &KernelConsts, d: &LaneDesigns, x0: &State, rec: &mut R));
+
+/// Lane `l`'s response from a kernel's per-lane peaks and sums.
+pub(super) fn lane_response(
     prep: &PreparedScenario,
-    kc: &KernelConsts,
-    d: &LaneDesigns,
-    x0: &State,
-    rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
-    rk4_lanes::<LAW, COMFORT, R>(prep, kc, d, x0, rec)
+    peaks: &Outputs,
+    sums: &[V; sums::COUNT],
+    l: usize,
+    with_sums: bool,
+) -> Response {
+    Response {
+        peaks: std::array::from_fn(|c| peaks[c].0[l]),
+        sums: with_sums.then(|| std::array::from_fn(|c| sums[c].0[l])),
+        samples: prep.n_steps + 1,
+        dt_s: prep.dt_s(),
+    }
 }
 
 /// Runs the kernel built for this thread's vector unit ([`super::cpu::current`]: the widest the CPU
@@ -369,12 +413,7 @@ pub(super) fn simulate(prep: &PreparedScenario, kind: SuspensionKind, designs: &
     let mut responses = Vec::with_capacity(designs.len());
     for chunk in designs.chunks(LANES) {
         let (peaks, sums) = rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &x0, &mut NoRecorder);
-        responses.extend((0..chunk.len()).map(|l| Response {
-            peaks: std::array::from_fn(|c| peaks[c].0[l]),
-            sums: prep.comfort.then(|| std::array::from_fn(|c| sums[c].0[l])),
-            samples: prep.n_steps + 1,
-            dt_s: prep.dt_s(),
-        }));
+        responses.extend((0..chunk.len()).map(|l| lane_response(prep, &peaks, &sums, l, prep.comfort)));
     }
     responses
 }
@@ -390,12 +429,7 @@ pub(super) fn simulate_traced(
     let kc = KernelConsts::new(&prep.scenario.vehicle);
     let d = LaneDesigns::pack(std::slice::from_ref(design));
     let (peaks, sums) = rk4_dispatch(kind, prep, &kc, &d, &lanes_from_state(x0), &mut (trace, prep.dt_s()));
-    Response {
-        peaks: std::array::from_fn(|c| peaks[c].0[0]),
-        sums: Some(std::array::from_fn(|c| sums[c].0[0])),
-        samples: prep.n_steps + 1,
-        dt_s: prep.dt_s(),
-    }
+    lane_response(prep, &peaks, &sums, 0, true)
 }
 
 /// x' of one design, through the kernel's right-hand side.

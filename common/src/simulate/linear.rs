@@ -20,11 +20,11 @@ use crate::vehicle::N_CORNERS;
 
 use super::cpu::SimdVariant;
 use super::kernel::{
-    ComfortLanes, KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, NoRecorder, Outputs, Recorder, State, rhs,
-    update_peaks,
+    GridRecord, KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, NoRecorder, Outputs, Recorder, State,
+    lane_response, vector_unit_builds,
 };
 use super::lanes::V;
-use super::{LANES, N_CHANNELS, PreparedScenario, Response, Trace, sums};
+use super::{LANES, PreparedScenario, Response, Trace, sums};
 
 /// Terms of the Taylor series of e^{Ah} (X^0 / 0! .. X^18 / 18!).
 const SERIES_TERMS: usize = 18;
@@ -237,39 +237,19 @@ fn exact_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     let system = discretise(prep, models);
     let road = &prep.road_half_steps;
     let mut x = *x0;
-    let (mut dx, mut out) = ([V::ZERO; N_STATE], [V::ZERO; N_CHANNELS]);
-    let mut peaks = [V::ZERO; N_CHANNELS];
-    let mut comfort = ComfortLanes::new(prep.dt_s());
+    let mut dx = [V::ZERO; N_STATE];
+    let mut grid = GridRecord::new(prep, rec);
     // From exact rest on a road still flat the car stays exactly at rest: skipped, bit for bit.
     let at_rest = x0.iter().all(|s| s.0.iter().all(|v| v.to_bits() == 0));
     let first = if at_rest { prep.quiet_lead_in_steps() } else { 0 };
-    for k in 0..first {
-        rec.record(k, &x, &out);
-    }
+    grid.at_rest(0..first, &x);
     for k in first..prep.n_steps {
-        rhs::<LAW, true>(kc, d, &x, &road[2 * k], &mut dx, &mut out);
-        update_peaks(&mut peaks, &out);
-        if COMFORT {
-            comfort.add(&out);
-        }
-        rec.record(k, &x, &out);
+        grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k], &mut dx);
         x = step(&system, &x, &road[2 * k], &road[2 * k + 2], prep.step_is_flat(k));
     }
-    rhs::<LAW, true>(kc, d, &x, &road[2 * prep.n_steps], &mut dx, &mut out);
-    update_peaks(&mut peaks, &out);
-    if COMFORT {
-        comfort.add(&out);
-    }
-    rec.record(prep.n_steps, &x, &out);
-    // A run that blew up, or whose discretisation is not finite, reports NaN.
-    for l in 0..LANES {
-        if system.broken[l] || !x.iter().all(|s| s.0[l].is_finite()) {
-            for v in peaks.iter_mut().chain(comfort.sums.iter_mut()) {
-                v.0[l] = f64::NAN;
-            }
-        }
-    }
-    (peaks, comfort.sums)
+    grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps], &mut dx);
+    // A discretisation that is not finite fails its lane as a run that blew up does.
+    grid.finish(|l| system.broken[l] || !x.iter().all(|s| s.0[l].is_finite()))
 }
 
 macro_rules! exact_with_law {
@@ -284,42 +264,8 @@ macro_rules! exact_with_law {
     };
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
-fn exact_lanes_avx512<const LAW: u8, const COMFORT: bool, R: Recorder>(
-    prep: &PreparedScenario,
-    kc: &KernelConsts,
-    d: &LaneDesigns,
-    models: &LaneModels,
-    x0: &State,
-    rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
-    exact_lanes::<LAW, COMFORT, R>(prep, kc, d, models, x0, rec)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn exact_lanes_avx2<const LAW: u8, const COMFORT: bool, R: Recorder>(
-    prep: &PreparedScenario,
-    kc: &KernelConsts,
-    d: &LaneDesigns,
-    models: &LaneModels,
-    x0: &State,
-    rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
-    exact_lanes::<LAW, COMFORT, R>(prep, kc, d, models, x0, rec)
-}
-
-fn exact_lanes_portable<const LAW: u8, const COMFORT: bool, R: Recorder>(
-    prep: &PreparedScenario,
-    kc: &KernelConsts,
-    d: &LaneDesigns,
-    models: &LaneModels,
-    x0: &State,
-    rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
-    exact_lanes::<LAW, COMFORT, R>(prep, kc, d, models, x0, rec)
-}
+vector_unit_builds!(exact_lanes => exact_lanes_avx512, exact_lanes_avx2, exact_lanes_portable,
+    (prep: &PreparedScenario, kc: &KernelConsts, d: &LaneDesigns, models: &LaneModels, x0: &State, rec: &mut R));
 
 /// Runs the build for this thread's vector unit (see the RK4 kernel's dispatch: same bits in all).
 #[allow(clippy::too_many_arguments)]
@@ -356,12 +302,7 @@ pub(super) fn simulate(prep: &PreparedScenario, kind: SuspensionKind, designs: &
     for chunk in designs.chunks(LANES) {
         let models = LaneModels::new(prep, kind, chunk);
         let (peaks, sums) = dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &models, &x0, &mut NoRecorder);
-        responses.extend((0..chunk.len()).map(|l| Response {
-            peaks: std::array::from_fn(|c| peaks[c].0[l]),
-            sums: prep.comfort.then(|| std::array::from_fn(|c| sums[c].0[l])),
-            samples: prep.n_steps + 1,
-            dt_s: prep.dt_s(),
-        }));
+        responses.extend((0..chunk.len()).map(|l| lane_response(prep, &peaks, &sums, l, prep.comfort)));
     }
     responses
 }
@@ -379,10 +320,5 @@ pub(super) fn simulate_traced(
     let models = LaneModels::new(prep, kind, designs);
     let x0 = x0.map(V::splat);
     let (peaks, sums) = dispatch(kind, prep, &kc, &LaneDesigns::pack(designs), &models, &x0, &mut (trace, prep.dt_s()));
-    Response {
-        peaks: std::array::from_fn(|c| peaks[c].0[0]),
-        sums: Some(std::array::from_fn(|c| sums[c].0[0])),
-        samples: prep.n_steps + 1,
-        dt_s: prep.dt_s(),
-    }
+    lane_response(prep, &peaks, &sums, 0, true)
 }
