@@ -293,8 +293,7 @@ fn dispatch<R: Recorder>(
 }
 
 /// Simulates many designs of a linear law from rest, [`LANES`] at a time; results in the order of
-/// `designs`. With `early_stop`, a passive run without comfort sums stops once it is proven that
-/// no later sample can raise any peak (see [`early_stop`]).
+/// `designs`.
 pub(super) fn simulate(prep: &PreparedScenario, kind: SuspensionKind, designs: &[SuspensionDesign]) -> Vec<Response> {
     let kc = KernelConsts::new(&prep.scenario.vehicle);
     let x0 = [V::ZERO; N_STATE];
