@@ -173,4 +173,35 @@ mod tests {
         assert!(r[2].as_ref().unwrap_err().contains("below its lower bound"));
         assert!(r[3].as_ref().unwrap_err().contains("expected 8"));
     }
+
+    #[test]
+    fn a_design_the_exact_path_cannot_discretise_fails_with_a_reason_and_its_batch_goes_on() {
+        use crate::design::{DesignSpaceConfig, SuspensionKind::Passive};
+        use crate::simulate::{Integrator, SimSettings};
+        // Springs up to 1e300 N/m: the top of the range overflows the matrix exponential.
+        let mut config = DesignSpaceConfig::default();
+        config.bounds.insert("k_front".into(), [13_000.0, 1e300]);
+        let space = DesignSpace::new(Passive, &config).unwrap();
+        let exact = Scenario {
+            sim: SimSettings { integrator: Integrator::Exact, ..SimSettings::default() },
+            ..Scenario::default()
+        };
+        let paper = SuspensionProblem::paper(Passive, exact.prepare().unwrap());
+        let p = SuspensionProblem::new(
+            space,
+            exact.prepare().unwrap(),
+            paper.objectives.clone(),
+            paper.constraints.clone(),
+            vec![],
+            Aggregate::Worst,
+        )
+        .unwrap();
+        let mut good: Vec<f64> = p.bounds().iter().map(|(l, u)| 0.5 * (l + u)).collect();
+        good[0] = 20_000.0;
+        let mut absurd = good.clone();
+        absurd[0] = 1e300;
+        let r = p.evaluate_batch(&[good.clone(), absurd, good]);
+        assert!(r[0].is_ok() && r[0] == r[2], "{r:?}");
+        assert_eq!(r[1].as_ref().unwrap_err(), "the simulation did not stay finite");
+    }
 }
