@@ -82,7 +82,8 @@ impl LaneModels {
 
     /// Whether the series is accurate for lane `l`: the ∞-norm of A h after scaling the positions
     /// by s = sqrt(max row sum of |M^-1 K|) (which balances the two blocks) is at most
-    /// [`MAX_SCALED_NORM`]. NaN and infinite entries fail the test.
+    /// [`MAX_SCALED_NORM`]. Infinite entries fail the test; a NaN entry gives a Φ that is not
+    /// finite, so either way such a lane reports NaN.
     fn series_is_accurate(&self, l: usize, h: f64) -> bool {
         let (m, damping) = (&self.models[l], &self.damping[l]);
         let row_sum = |mat: &Mat8, i: usize| (0..N_DOF).map(|k| (mat[(i, k)] / m.mass[(i, i)]).abs()).sum::<f64>();
