@@ -362,6 +362,21 @@ pub(super) use vector_unit_builds;
 vector_unit_builds!(rk4_lanes => rk4_lanes_avx512, rk4_lanes_avx2, rk4_portable,
     (prep: &PreparedScenario, kc: &KernelConsts, d: &LaneDesigns, x0: &State, rec: &mut R));
 
+/// Simulates `designs` [`LANES`] at a time, one run of `batch` per chunk; results in the order of
+/// `designs` (a chunk's empty lanes are dropped).
+pub(super) fn by_batches(
+    prep: &PreparedScenario,
+    designs: &[SuspensionDesign],
+    mut batch: impl FnMut(&[SuspensionDesign]) -> (Outputs, [V; sums::COUNT]),
+) -> Vec<Response> {
+    let mut responses = Vec::with_capacity(designs.len());
+    for chunk in designs.chunks(LANES) {
+        let (peaks, sums) = batch(chunk);
+        responses.extend((0..chunk.len()).map(|l| lane_response(prep, &peaks, &sums, l, prep.comfort)));
+    }
+    responses
+}
+
 /// Lane `l`'s response from a kernel's per-lane peaks and sums.
 pub(super) fn lane_response(
     prep: &PreparedScenario,
@@ -410,12 +425,7 @@ fn lanes_from_state(x0: &[f64; N_STATE]) -> State {
 pub(super) fn simulate(prep: &PreparedScenario, kind: SuspensionKind, designs: &[SuspensionDesign]) -> Vec<Response> {
     let kc = KernelConsts::new(&prep.scenario.vehicle);
     let x0 = [V::ZERO; N_STATE];
-    let mut responses = Vec::with_capacity(designs.len());
-    for chunk in designs.chunks(LANES) {
-        let (peaks, sums) = rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &x0, &mut NoRecorder);
-        responses.extend((0..chunk.len()).map(|l| lane_response(prep, &peaks, &sums, l, prep.comfort)));
-    }
-    responses
+    by_batches(prep, designs, |chunk| rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &x0, &mut NoRecorder))
 }
 
 /// Simulates one design from `x0`, recording its time histories into `trace`.

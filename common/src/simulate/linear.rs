@@ -20,7 +20,7 @@ use crate::vehicle::N_CORNERS;
 
 use super::cpu::SimdVariant;
 use super::kernel::{
-    GridRecord, KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, NoRecorder, Outputs, Recorder, State,
+    GridRecord, KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, NoRecorder, Outputs, Recorder, State, by_batches,
     lane_response, vector_unit_builds,
 };
 use super::lanes::V;
@@ -298,13 +298,10 @@ fn dispatch<R: Recorder>(
 pub(super) fn simulate(prep: &PreparedScenario, kind: SuspensionKind, designs: &[SuspensionDesign]) -> Vec<Response> {
     let kc = KernelConsts::new(&prep.scenario.vehicle);
     let x0 = [V::ZERO; N_STATE];
-    let mut responses = Vec::with_capacity(designs.len());
-    for chunk in designs.chunks(LANES) {
+    by_batches(prep, designs, |chunk| {
         let models = LaneModels::new(prep, kind, chunk);
-        let (peaks, sums) = dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &models, &x0, &mut NoRecorder);
-        responses.extend((0..chunk.len()).map(|l| lane_response(prep, &peaks, &sums, l, prep.comfort)));
-    }
-    responses
+        dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &models, &x0, &mut NoRecorder)
+    })
 }
 
 /// Simulates one design from `x0`, recording its time histories into `trace`.
