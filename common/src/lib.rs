@@ -1,4 +1,5 @@
 //! What the coordinator and the workers share: the physics and the problems, pure code, no I/O.
+//! (The wire protocol is the `protocol` crate, built on this one: the physics cannot know it.)
 //!
 //! # Layout
 //! - [`vehicle`]: the fixed vehicle parameters (the paper's Table 1).
@@ -8,7 +9,6 @@
 //! - [`road`]: deterministic bump roads and the presets R1..R7.
 //! - [`simulate`]: the batch simulator (SIMD RK4 for all laws, matrix exponential for linear ones).
 //! - [`metrics`]: named metrics of a simulated design, and constraints on them.
-//! - [`protocol`]: the coordinator-worker wire protocol and key space (the only bytes in this crate).
 //! - [`log_limit`]: log lines rate-limited per reason, for both ends of the bus (pure: the caller
 //!   passes the time).
 //! - [`problems`]: the `Problem` trait, the suspension problem and the benchmarks (ZDT, BNH, OSY).
@@ -45,7 +45,6 @@ pub mod metrics;
 pub mod model;
 pub mod parallel;
 pub mod problems;
-pub mod protocol;
 pub mod road;
 pub mod simulate;
 pub mod vehicle;

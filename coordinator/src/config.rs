@@ -10,6 +10,7 @@ use common::problems::Benchmark;
 use worker::session::BusOptions;
 
 use crate::bus::DispatchSettings;
+use crate::report::pick::Pick;
 use common::road::{PRESETS, RoadProfile};
 use common::simulate::{Scenario, SimSettings};
 use common::vehicle::VehicleParams;
@@ -323,19 +324,6 @@ impl TransportConfig {
             ..defaults
         }
     }
-}
-
-/// How the chosen design of a front is picked.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Pick {
-    /// The front member farthest from the line through its two extremes (normalised objectives).
-    #[default]
-    Knee,
-    /// The smallest peak seat acceleration (first objective).
-    MinSeat,
-    /// The smallest peak roll (second objective).
-    MinRoll,
 }
 
 /// What is written (the `[output]` table).

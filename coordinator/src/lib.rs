@@ -19,7 +19,6 @@
 //! - [`plots`]: SVG and PNG charts.
 //! - [`checkpoint`]: complete run state after each generation, for `coordinator resume`.
 //! - [`config`]: the run configuration file.
-//! - [`cli`]: the command line.
 //!
 //! # Example: NSGA-II on ZDT1, evaluated on this process's threads
 //! ```
@@ -47,19 +46,21 @@
 
 pub mod bus;
 pub mod checkpoint;
-pub mod cli;
 pub mod config;
 pub mod dashboard;
 pub mod evaluator;
 pub mod files;
-pub mod indicators;
 pub mod jobs;
 pub mod latency_proxy;
 pub mod live;
-pub mod optimizer;
 pub mod plots;
 pub mod progress;
 pub mod report;
 pub mod run;
 pub mod study;
+pub mod tap;
 pub mod transport;
+
+// The pure layers are crates of their own (no async runtime, no Zenoh): re-exported under the
+// names the rest of the coordinator has always used.
+pub use optimizer::{self, indicators};

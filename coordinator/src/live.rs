@@ -9,32 +9,9 @@ use serde_json::{Value, json};
 
 use common::problems::Problem;
 
-use crate::config::Pick;
 use crate::optimizer::{Individual, Nsga2Params};
+use crate::report::pick::Pick;
 use crate::run::RunState;
-
-/// The keys of live viewers, beside the protocol's key space ([`common::protocol::keys`]).
-pub mod keys {
-    use common::protocol::keys::ROOT;
-
-    /// Where the coordinator publishes the run's current front as JSON (at most once a second,
-    /// when it changed), and answers queries with the latest one.
-    pub fn front(run: &str) -> String {
-        format!("{ROOT}/{run}/front")
-    }
-
-    /// Matches the key `leaf` (`status`, `front`) of every run.
-    pub fn of_every_run(leaf: &str) -> String {
-        format!("{ROOT}/*/{leaf}")
-    }
-
-    /// The run id and the leaf of a key `ROOT/RUN/LEAF`, if the run id is valid.
-    pub fn run_and_leaf(key: &str) -> Option<(&str, &str)> {
-        let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
-        let (run, leaf) = rest.split_once('/')?;
-        common::protocol::valid_run_id(run).then_some((run, leaf))
-    }
-}
 
 /// Most front members in one message (a larger front is thinned evenly; `total` tells).
 pub const MAX_FRONT_POINTS: usize = 500;
@@ -209,14 +186,6 @@ mod tests {
         assert!(!t.should_send(1.4, 3, false), "too soon again");
         assert!(t.should_send(1.5, 3, true), "the last front, however soon");
         assert!(!t.should_send(9.0, 3, true), "the same front is not sent twice");
-    }
-
-    #[test]
-    fn live_keys_name_one_run() {
-        let run = "0123456789abcdef0123456789abcdef";
-        assert_eq!(keys::run_and_leaf(&keys::front(run)), Some((run, "front")));
-        assert_eq!(keys::run_and_leaf("suspension-opt/zz/status"), None);
-        assert_eq!(keys::of_every_run("status"), "suspension-opt/*/status");
     }
 
     #[test]

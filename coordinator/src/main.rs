@@ -7,7 +7,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::Parser;
 
-use coordinator::cli::{Cli, Outcome, run};
+mod cli;
+
+use cli::{Cli, Outcome, run};
 
 /// Sets the returned flag on the first Ctrl-C or SIGTERM (what `docker stop`, `scancel` and
 /// Kubernetes send); a second one exits at once.
@@ -47,7 +49,7 @@ fn main() -> ExitCode {
     // `--quiet` keeps only what needs attention.
     worker::logging::init_logging_at(if cli.is_local_run() || cli.is_quiet() { "warn" } else { "info" });
     // A kernel variant forced by the environment must exist on this CPU, or nothing runs.
-    if let Err(e) = common::simulate::cpu::check_environment() {
+    if let Err(e) = common::simulate::cpu::choose(std::env::var(common::simulate::cpu::ENV).ok().as_deref()) {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }

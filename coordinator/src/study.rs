@@ -20,6 +20,7 @@ use crate::live::{FrontContext, FrontPublisher, evaluation_budget};
 use crate::progress::Progress;
 use crate::report::{files::write_results, write_report};
 use crate::run::{RunState, optimise_from};
+use crate::tap::Tap;
 use crate::transport::make_evaluator;
 
 /// How a study ended.
@@ -31,9 +32,20 @@ pub enum StudyEnd {
     Stopped,
 }
 
+/// What the caller of a study hands it besides the configuration.
+pub struct StudyHooks<'a> {
+    /// Set (on Ctrl-C, say) to stop after the generation under way.
+    pub stop: &'a AtomicBool,
+    /// No progress output.
+    pub quiet: bool,
+    /// The feed of a dashboard in this process that shows the study's runs, if any.
+    pub tap: Option<Tap>,
+}
+
 /// Runs (or resumes) a study and writes everything into the output directory, stopping after the
-/// generation under way once `stop` is set.
-pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, stop: &AtomicBool) -> Result<StudyEnd> {
+/// generation under way once `hooks.stop` is set.
+pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHooks) -> Result<StudyEnd> {
+    let (stop, quiet) = (hooks.stop, hooks.quiet);
     let jobs = jobs(config)?;
     let out = &config.output.dir;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
@@ -57,7 +69,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, quiet: bool, st
             n_objectives: problem.objective_names().len(),
             n_constraints: problem.constraint_names().len(),
         };
-        let mut evaluator = make_evaluator(config, problem.clone(), &job.spec, shape)?;
+        let mut evaluator = make_evaluator(config, problem.clone(), &job.spec, shape, hooks.tap.clone())?;
         if !quiet {
             eprintln!(
                 "run: {} | pop {} | {} generations | seed {} | {}",

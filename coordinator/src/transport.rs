@@ -11,6 +11,7 @@ use common::problems::{Problem, ProblemSpec};
 use crate::bus::{ProblemShape, ZenohEvaluator, new_run_id};
 use crate::config::RunConfig;
 use crate::evaluator::{DirectEvaluator, Evaluator};
+use crate::tap::Tap;
 
 /// The evaluator the configuration asks for: direct threads, or the bus (in-process worker
 /// when neither `connect` nor `listen` is given).
@@ -19,6 +20,7 @@ pub fn make_evaluator(
     problem: Arc<dyn Problem>,
     spec: &ProblemSpec,
     shape: ProblemShape,
+    tap: Option<Tap>,
 ) -> Result<Box<dyn Evaluator>> {
     let t = &config.transport;
     if t.direct {
@@ -40,6 +42,7 @@ pub fn make_evaluator(
         spec.clone(),
         shape,
         t.dispatch_settings(),
+        tap,
     )?;
     if t.bus.is_local() {
         // The in-process mode: a worker loop on the same session, the same code path as a remote one.

@@ -1,6 +1,10 @@
-//! The layering rules of ARCHITECTURE.md, checked on the source: which module may use what.
-//! A rule broken here is a design change, not a test to loosen.
+//! The layering rules of ARCHITECTURE.md. Most are Cargo's: the pure layers are crates whose
+//! manifests name no async runtime, no Zenoh and no I/O crate, so their code cannot reach them;
+//! the first test holds the manifests to that. The rest is what Cargo cannot express (a clock, the
+//! environment, the OS's randomness, leaving the process, writing files), checked on the source
+//! with exact paths. A rule broken here is a design change, not a test to loosen.
 
+use std::collections::BTreeSet;
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -8,7 +12,66 @@ fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("the workspace holds the coordinator").to_path_buf()
 }
 
-/// Every `.rs` file under `dir` (relative to the workspace), with its text.
+/// The crates that do no I/O and read no clock, by directory: what each may depend on is another
+/// of them or one of [`PURE_EXTERNAL`].
+const PURE_CRATES: &[&str] = &["common", "common/protocol", "coordinator/optimizer", "coordinator/dispatcher"];
+
+/// Crates from crates.io that compute and do nothing else (no threads, files, sockets or clock).
+const PURE_EXTERNAL: &[&str] =
+    &["bincode", "libm", "nalgebra", "proptest", "rand", "rand_chacha", "ring", "serde", "sha2", "thiserror"];
+
+/// The names under `[dependencies]` and `[dev-dependencies]` of a manifest (each `name = ...` or
+/// `name.workspace = true` line of those tables).
+fn dependencies(manifest: &str) -> BTreeSet<String> {
+    let mut names = BTreeSet::new();
+    let mut in_deps = false;
+    for line in manifest.lines().map(str::trim) {
+        if line.starts_with('[') {
+            in_deps = line == "[dependencies]" || line == "[dev-dependencies]";
+            continue;
+        }
+        if in_deps && let Some((key, _)) = line.split_once('=') {
+            let name = key.trim().split('.').next().unwrap_or_default().trim();
+            if !name.is_empty() && !name.starts_with('#') {
+                names.insert(name.to_string());
+            }
+        }
+    }
+    names
+}
+
+/// The package name of a manifest.
+fn package_name(manifest: &str) -> String {
+    manifest
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("name = "))
+        .map(|n| n.trim_matches('"').to_string())
+        .expect("a [package] name")
+}
+
+#[test]
+fn the_pure_crates_depend_on_nothing_that_does_io() {
+    let root = workspace();
+    let pure: BTreeSet<String> = PURE_CRATES
+        .iter()
+        .map(|dir| package_name(&fs::read_to_string(root.join(dir).join("Cargo.toml")).expect("a manifest")))
+        .collect();
+    let mut broken = Vec::new();
+    for dir in PURE_CRATES {
+        let manifest = fs::read_to_string(root.join(dir).join("Cargo.toml")).expect("a manifest");
+        for dep in dependencies(&manifest) {
+            if !pure.contains(&dep) && !PURE_EXTERNAL.contains(&dep.as_str()) {
+                broken.push(format!("{dir}/Cargo.toml depends on {dep}"));
+            }
+        }
+    }
+    assert!(broken.is_empty(), "a pure crate may depend only on pure crates:\n{}", broken.join("\n"));
+    // The physics and the problems cannot know the wire: the protocol is built on them, not in them.
+    let common = fs::read_to_string(root.join("common/Cargo.toml")).expect("a manifest");
+    assert!(!dependencies(&common).contains("protocol"), "common must not depend on the protocol");
+}
+
+/// Every `.rs` file under `dir` (relative to the workspace), with its path and text.
 fn sources(dir: &str) -> Vec<(String, String)> {
     fn walk(path: &Path, out: &mut Vec<PathBuf>) {
         if path.is_dir() {
@@ -34,67 +97,132 @@ fn sources(dir: &str) -> Vec<(String, String)> {
         .collect()
 }
 
-/// The lines of `text` outside comments that contain any of `needles`.
-fn code_lines_with<'a>(text: &'a str, needles: &[&str]) -> Vec<&'a str> {
-    text.lines()
-        .filter(|l| !l.trim_start().starts_with("//"))
-        .filter(|l| needles.iter().any(|n| l.contains(n)))
-        .collect()
+/// Code lines of a source (comments left out), each with its `use` groups written out: `use
+/// std::{fs, time::Instant};` also reads as `std::fs` and `std::time::Instant`, so a grouped
+/// import cannot hide a path.
+fn code_lines(text: &str) -> Vec<String> {
+    fn expand(prefix: &str, group: &str, out: &mut Vec<String>) {
+        let mut depth = 0;
+        let mut start = 0;
+        let bytes: Vec<char> = group.chars().collect();
+        let mut parts = Vec::new();
+        for (i, c) in bytes.iter().enumerate() {
+            match c {
+                '{' => depth += 1,
+                '}' => depth -= 1,
+                ',' if depth == 0 => {
+                    parts.push(bytes[start..i].iter().collect::<String>());
+                    start = i + 1;
+                }
+                _ => {}
+            }
+        }
+        parts.push(bytes[start..].iter().collect::<String>());
+        for part in parts.iter().map(|p| p.trim()).filter(|p| !p.is_empty()) {
+            match part.split_once("::{") {
+                Some((head, rest)) => expand(&format!("{prefix}{head}::"), rest.trim_end_matches('}'), out),
+                None => out.push(format!("{prefix}{part}")),
+            }
+        }
+    }
+    let mut lines = Vec::new();
+    for line in text.lines().map(str::trim).filter(|l| !l.starts_with("//")) {
+        lines.push(line.to_string());
+        if let Some(rest) = line.strip_prefix("use ").or_else(|| line.strip_prefix("pub use "))
+            && let Some((head, group)) = rest.split_once("::{")
+        {
+            let group = group.trim_end_matches(';').trim_end_matches('}');
+            let mut paths = Vec::new();
+            expand(&format!("{head}::"), group, &mut paths);
+            lines.extend(paths);
+        }
+    }
+    lines
 }
 
-fn assert_none(dir: &str, except: &[&str], needles: &[&str], rule: &str) {
+/// What reaches outside a computation: the clock, the environment, the OS's randomness, threads,
+/// files, sockets, processes, the terminal.
+const IMPURE: &[&str] = &[
+    "Instant",
+    "SystemTime",
+    "RandomState",
+    "std::env",
+    "env::var",
+    "std::fs",
+    "std::net",
+    "std::thread",
+    "std::process",
+    "make_rng",
+    "thread_rng",
+    "OsRng",
+    "getrandom",
+    "SystemRandom",
+    "println!",
+    "eprintln!",
+];
+
+/// The lines of the files at these exact paths (or under these exact directories) that contain
+/// any of `needles`, except the files listed in `except` (exact paths).
+fn offending(places: &[&str], except: &[&str], needles: &[&str]) -> Vec<String> {
     let mut broken = Vec::new();
-    for (path, text) in sources(dir) {
-        if except.iter().any(|e| path.ends_with(&format!("/{e}")) || path.contains(&format!("/{e}/"))) {
-            continue;
-        }
-        for line in code_lines_with(&text, needles) {
-            broken.push(format!("{path}: {}", line.trim()));
+    for place in places {
+        for (path, text) in sources(place) {
+            if except.contains(&path.as_str()) {
+                continue;
+            }
+            for line in code_lines(&text) {
+                if let Some(n) = needles.iter().find(|n| line.contains(*n)) {
+                    broken.push(format!("{path}: `{n}` in: {line}"));
+                }
+            }
         }
     }
-    assert!(broken.is_empty(), "{rule}:\n{}", broken.join("\n"));
+    broken
 }
 
 #[test]
-fn nothing_below_the_command_line_imports_it() {
-    assert_none(
-        "coordinator/src",
-        &["cli", "main.rs"],
-        &["crate::cli", "coordinator::cli"],
-        "only main and cli use cli",
+fn pure_code_reads_no_clock_no_environment_and_no_os_randomness() {
+    let sources: Vec<String> = PURE_CRATES.iter().map(|c| format!("{c}/src")).collect();
+    let mut places: Vec<&str> = sources.iter().map(String::as_str).collect();
+    // What live viewers are shown is decided without I/O: time is an argument.
+    places.extend(["coordinator/src/dashboard/state.rs", "coordinator/src/bus/ledger.rs", "coordinator/src/live.rs"]);
+    // The one place a pure crate starts threads: a batch spread over cores, joined before it
+    // returns. The diagnostic problem stands in for a costly simulator when deployments are
+    // tested: it spends real time (busy or asleep) and may abort, by design.
+    let except = ["common/src/parallel.rs", "common/src/problems/diagnostic.rs", "common/src/simulate/peak.rs"];
+    let broken = offending(&places, &except, IMPURE);
+    assert!(
+        broken.is_empty(),
+        "pure code must take the time, randomness and settings as arguments:\n{}",
+        broken.join("\n")
     );
+    let threads = offending(&["common/src/parallel.rs"], &[], &["Instant", "std::env", "std::fs", "std::net"]);
+    assert!(threads.is_empty(), "parallel.rs only spreads a batch over threads:\n{}", threads.join("\n"));
 }
 
 #[test]
-fn the_dispatcher_and_the_optimizer_do_no_io_and_read_no_clock() {
-    let io = ["zenoh", "tokio", "Instant", "SystemTime", "std::thread", "std::fs", "std::net", "println!", "eprintln!"];
-    assert_none("coordinator/src/bus/dispatcher", &[], &io, "the dispatcher is pure: time is an argument");
-    assert_none("coordinator/src/optimizer", &[], &io, "the optimizer is a pure ask/tell state machine");
-    for file in ["coordinator/src/dashboard/state.rs", "coordinator/src/bus/ledger.rs", "coordinator/src/live.rs"] {
-        assert_none(file, &[], &io, "what live viewers are shown is decided without I/O: time is an argument");
-    }
+fn only_the_binaries_leave_the_process() {
+    let exits = ["process::exit", "process::abort", "libc::abort", "libc::_exit"];
+    // The binaries decide exit codes; the diagnostic problem aborts on purpose (it tests how a
+    // deployment survives a worker that dies on chosen designs, behind --allow-aborting-problems).
+    let except = ["coordinator/src/main.rs", "worker/src/main.rs", "common/src/problems/diagnostic.rs"];
+    let broken = offending(&["coordinator/src", "worker/src", "common/src"], &except, &exits);
+    assert!(broken.is_empty(), "library code returns errors; main decides exit codes:\n{}", broken.join("\n"));
 }
 
 #[test]
-fn the_physics_does_not_know_the_wire_and_does_no_io() {
-    for dir in ["common/src/simulate", "common/src/problems"] {
-        assert_none(dir, &[], &["protocol", "std::fs", "std::net", "zenoh", "tokio"], "physics and problems are pure");
-    }
-    let physics = ["comfort.rs", "design.rs", "metrics.rs", "model.rs", "road.rs", "vehicle.rs"];
-    for (path, text) in sources("common/src") {
-        if physics.iter().any(|f| path.ends_with(&format!("common/src/{f}"))) {
-            let bad = code_lines_with(&text, &["protocol", "std::fs", "std::net"]);
-            assert!(bad.is_empty(), "{path} is physics and must not know the wire or do I/O: {bad:?}");
-        }
-    }
+fn every_coordinator_file_is_written_in_one_place() {
+    let writes = ["fs::write", "File::create", "OpenOptions", "fs::rename", "fs::copy"];
+    let broken = offending(&["coordinator/src"], &["coordinator/src/files.rs"], &writes);
+    assert!(broken.is_empty(), "every coordinator file is written by files.rs:\n{}", broken.join("\n"));
 }
 
 #[test]
-fn only_binaries_exit_the_process_and_files_are_written_in_one_place() {
-    for dir in ["coordinator/src", "worker/src", "common/src"] {
-        assert_none(dir, &["main.rs"], &["process::exit"], "library code returns errors; main decides exit codes");
+fn grouped_imports_are_read_path_by_path() {
+    let lines = code_lines("use std::{fs, time::{Duration, Instant}};\n// use std::env;\nlet x = 1;");
+    for path in ["std::fs", "std::time::Duration", "std::time::Instant"] {
+        assert!(lines.iter().any(|l| l == path), "{path} in {lines:?}");
     }
-    let writes = ["fs::write", "File::create", "OpenOptions"];
-    assert_none("coordinator/src", &["files.rs"], &writes, "every coordinator file is written by files.rs");
-    assert_none("common/src", &[], &writes, "common does no file I/O");
+    assert!(!lines.iter().any(|l| l.contains("std::env")), "comments are not code");
+    assert_eq!(offending(&["coordinator/src/files.rs"], &[], &["fs::rename"]).len(), 1, "the rule can fire");
 }

@@ -165,7 +165,7 @@ fn the_router_restarted_mid_run_and_the_run_completes() {
 
 /// A client of the router that speaks the protocol badly on purpose.
 async fn rogue_requests(port: u16, run: &str) -> Vec<String> {
-    use common::protocol::{self, keys};
+    use protocol::{self, keys};
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"client\"").unwrap();
     config.insert_json5("connect/endpoints", &format!("[\"{}\"]", endpoint(port))).unwrap();
@@ -229,7 +229,7 @@ fn bad_messages_and_other_versions_are_refused_and_the_run_is_unaffected() {
         tokio::time::timeout(Duration::from_secs(60), rogue_requests(port, &run)).await.expect("rogue client in time")
     });
     let joined = answers.join("\n");
-    let (theirs, ours) = (common::protocol::PROTOCOL_VERSION + 1, common::protocol::PROTOCOL_VERSION);
+    let (theirs, ours) = (protocol::PROTOCOL_VERSION + 1, protocol::PROTOCOL_VERSION);
     let refusal = format!("refused: this worker speaks protocol version {theirs}, the coordinator version {ours}");
     assert!(joined.contains(&refusal), "{joined}");
     assert!(joined.contains("refused: the worker's problem differs"), "{joined}");

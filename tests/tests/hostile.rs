@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use common::problems::{Diagnostic, ProblemSpec, Scores};
-use common::protocol::{self, LeaseId, Message, PullRequest, ResultBatch, ResultItem, RunMeta, keys};
 use end_to_end::*;
+use protocol::{self, LeaseId, Message, PullRequest, ResultBatch, ResultItem, RunMeta, keys};
 use zenoh::query::ConsolidationMode;
 
 const LONG: Duration = Duration::from_secs(120);
@@ -456,7 +456,7 @@ fn a_fake_run_that_only_waits(name: &str, retry_after_ms: u32, withdraw: bool) {
         problem_digest: protocol::problem_digest(&problem),
         problem,
     }));
-    let wait = protocol::encode(&Message::Wait(common::protocol::WaitReply { acked: None, retry_after_ms }));
+    let wait = protocol::encode(&Message::Wait(protocol::WaitReply { acked: None, retry_after_ms }));
     let (token, tasks) = hostile.rt.block_on(async {
         let s = &hostile.session;
         let m = s.declare_queryable(keys::meta(&fake)).await.unwrap();

@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use common::problems::{Diagnostic, ProblemSpec};
-use common::protocol::{self, Message, RunMeta, keys};
 use end_to_end::*;
+use protocol::{self, Message, RunMeta, keys};
 
 const LONG: Duration = Duration::from_secs(120);
 const BNH: &[&str] = &["--problem", "bnh", "--pop", "16", "--generations", "10", "--seed", "8", "--no-plots"];

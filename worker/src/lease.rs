@@ -12,9 +12,7 @@ use tracing::info;
 use zenoh::query::ConsolidationMode;
 
 use common::problems::Problem;
-use common::protocol::{
-    self, LeaseId, LeaseReply, Message, PullRequest, ResultBatch, ResultItem, WorkItem, keys, limits,
-};
+use protocol::{self, LeaseId, LeaseReply, Message, PullRequest, ResultBatch, ResultItem, WorkItem, keys, limits};
 
 use crate::runs::{RunError, Served, coordinator_alive, other_runs, version_refusal};
 use crate::{Shutdown, Warnings, WorkerOptions, session};

@@ -26,7 +26,7 @@ use anyhow::Result;
 use tracing::{info, warn};
 
 use common::log_limit::{Level, LogLimiter};
-use common::protocol::{self, ResultBatch};
+use protocol::{self, ResultBatch};
 
 use lease::{Me, RunEnd, serve_run};
 use runs::{RunError, RunMemory, find_run};

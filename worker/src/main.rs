@@ -105,7 +105,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     init_logging();
     // A kernel variant forced by the environment must exist on this CPU, or nothing is served.
-    match common::simulate::cpu::check_environment() {
+    match common::simulate::cpu::choose(std::env::var(common::simulate::cpu::ENV).ok().as_deref()) {
         Ok(variant) => tracing::debug!(kernel = variant.name(), "simulation kernel"),
         Err(e) => {
             eprintln!("error: {e}");

@@ -9,7 +9,7 @@ use tracing::warn;
 use zenoh::query::ConsolidationMode;
 
 use common::problems::{Problem, ProblemSpec};
-use common::protocol::{self, Message, RunMeta, keys};
+use protocol::{self, Message, RunMeta, keys};
 
 use crate::{Refused, Warnings, WorkerOptions, session};
 

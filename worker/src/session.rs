@@ -88,7 +88,7 @@ impl BusOptions {
         if !self.scout {
             set(&mut config, "scouting/multicast/enabled", "false".into())?;
         }
-        set(&mut config, "transport/link/rx/max_message_size", common::protocol::ZENOH_MAX_MESSAGE_BYTES.to_string())?;
+        set(&mut config, "transport/link/rx/max_message_size", protocol::ZENOH_MAX_MESSAGE_BYTES.to_string())?;
         Ok(config)
     }
 

@@ -77,20 +77,19 @@ pub fn parse(value: Option<&str>) -> Result<Option<SimdVariant>, SimdError> {
     Ok(Some(variant))
 }
 
-/// The process's variant: from `SUSPENSION_SIMD` if it names a usable one, else the widest the CPU
-/// has. Binaries call [`check_environment`] first, so a bad value stops them with its error.
+static CHOSEN: OnceLock<SimdVariant> = OnceLock::new();
+
+/// The process's variant: the one [`choose`] fixed, else the widest the CPU has.
 pub fn selected() -> SimdVariant {
-    static SELECTED: OnceLock<SimdVariant> = OnceLock::new();
-    *SELECTED.get_or_init(|| {
-        let forced = parse(std::env::var(ENV).ok().as_deref()).ok().flatten();
-        forced.unwrap_or_else(|| SimdVariant::available()[0])
-    })
+    *CHOSEN.get_or_init(|| SimdVariant::available()[0])
 }
 
-/// Refuses a `SUSPENSION_SIMD` that names no variant, or one this CPU lacks.
-pub fn check_environment() -> Result<SimdVariant, SimdError> {
-    parse(std::env::var(ENV).ok().as_deref())?;
-    Ok(selected())
+/// Fixes the process's variant from a `SUSPENSION_SIMD` value, which the caller reads from its
+/// environment (the simulator reads none): a value naming no variant, or one this CPU lacks, is
+/// refused with the names to use. The first choice of a process holds; later ones only check.
+pub fn choose(value: Option<&str>) -> Result<SimdVariant, SimdError> {
+    let forced = parse(value)?;
+    Ok(*CHOSEN.get_or_init(|| forced.unwrap_or_else(|| SimdVariant::available()[0])))
 }
 
 thread_local! {

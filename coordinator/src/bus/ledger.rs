@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-use common::protocol::{self, Message};
+use protocol::{self, Message};
 
 use super::dispatcher::{Action, PullId, Source};
 
@@ -168,7 +168,7 @@ impl Ledger {
 mod tests {
     use super::*;
     use common::problems::Scores;
-    use common::protocol::{LeaseId, LeaseReply, PullRequest, WorkItem};
+    use protocol::{LeaseId, LeaseReply, PullRequest, WorkItem};
 
     fn pull_from(name: &str) -> Result<Message, protocol::DecodeError> {
         Ok(Message::Pull(PullRequest {

@@ -8,7 +8,7 @@
 //! - this module: the thin adapter that turns Zenoh queries and liveliness samples into the
 //!   dispatcher's events and carries out its actions.
 
-pub mod dispatcher;
+pub use ::dispatcher;
 mod ledger;
 mod publish;
 
@@ -23,11 +23,12 @@ use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
 use common::problems::{Evaluation, ProblemSpec};
-use common::protocol::{self, Message, RunMeta, WorkItem, keys};
+use protocol::{self, Message, RunMeta, WorkItem, keys};
 use worker::session::payload_bytes;
 
 use crate::evaluator::Evaluator;
 use crate::optimizer::{Candidate, CandidateId};
+use crate::tap::Tap;
 use common::log_limit::Level;
 use dispatcher::{Action, BusStatus, Dispatcher, Event, PullId};
 pub use dispatcher::{BusCounters, DispatchSettings, ProblemShape};
@@ -99,6 +100,7 @@ impl ZenohEvaluator {
         problem: ProblemSpec,
         shape: ProblemShape,
         settings: DispatchSettings,
+        tap: Option<Tap>,
     ) -> Result<Self> {
         let shared = Arc::new(Mutex::new(Shared::default()));
         let (commands, command_rx) = mpsc::unbounded_channel();
@@ -124,7 +126,7 @@ impl ZenohEvaluator {
                 .with(zenoh::handlers::FifoChannel::new(4096))
                 .await
                 .map_err(zerr)?;
-            let (live, live_task) = LivePublisher::start(session.clone(), run.clone(), meta.clone()).await?;
+            let (live, live_task) = LivePublisher::start(session.clone(), run.clone(), meta.clone(), tap).await?;
             let meta_task = tokio::spawn(async move {
                 while let Ok(query) = meta_queryable.recv_async().await {
                     let _ = query.reply(query.key_expr().clone(), meta.clone()).await;

@@ -3,18 +3,16 @@
 //! also serves to viewers that join late. Best effort and off the run's path: puts are spawned,
 //! droppable, and carry no result. Each status has a sequence number, so a viewer can drop one
 //! that overtook a newer one. The same messages go to the in-process dashboard, when there is one
-//! ([`crate::dashboard::tap`]).
+//! ([`crate::tap`]).
 
 use std::sync::{Arc, Mutex};
 
 use anyhow::Result;
 use serde_json::Value;
 
-use common::protocol::keys;
+use protocol::keys;
 
-use crate::live::keys as live_keys;
-
-use crate::dashboard::tap;
+use crate::tap::{Sample, Tap};
 
 #[derive(Default)]
 struct Latest {
@@ -30,6 +28,7 @@ pub struct LivePublisher {
     session: zenoh::Session,
     run: String,
     latest: Arc<Mutex<Latest>>,
+    tap: Option<Tap>,
 }
 
 impl LivePublisher {
@@ -39,10 +38,11 @@ impl LivePublisher {
         session: zenoh::Session,
         run: String,
         meta: Vec<u8>,
+        tap: Option<Tap>,
     ) -> Result<(Self, tokio::task::JoinHandle<()>)> {
         let latest = Arc::new(Mutex::new(Latest::default()));
         let queryable = session
-            .declare_queryable(live_keys::front(&run))
+            .declare_queryable(keys::front(&run))
             .complete(true)
             .with(zenoh::handlers::FifoChannel::new(64))
             .await
@@ -56,8 +56,10 @@ impl LivePublisher {
                 }
             }
         });
-        tap::offer(tap::Sample::Announced { run: run.clone(), meta: Some(meta) });
-        let publisher = Self { runtime: tokio::runtime::Handle::current(), session, run, latest };
+        if let Some(tap) = &tap {
+            tap.offer(Sample::Announced { run: run.clone(), meta: Some(meta) });
+        }
+        let publisher = Self { runtime: tokio::runtime::Handle::current(), session, run, latest, tap };
         Ok((publisher, task))
     }
 
@@ -92,16 +94,20 @@ impl LivePublisher {
     pub fn front(&self, front: &Value) {
         let text = front.to_string();
         self.latest.lock().expect("live state lock").front = Some(text.clone());
-        self.put(live_keys::front(&self.run), text);
+        self.put(keys::front(&self.run), text);
     }
 
     /// The run is over (its evaluator is dropped).
     pub fn vanish(&self) {
-        tap::offer(tap::Sample::Vanished { run: self.run.clone() });
+        if let Some(tap) = &self.tap {
+            tap.offer(Sample::Vanished { run: self.run.clone() });
+        }
     }
 
     fn put(&self, key: String, text: String) {
-        tap::offer(tap::Sample::Put { key: key.clone(), bytes: text.clone().into_bytes() });
+        if let Some(tap) = &self.tap {
+            tap.offer(Sample::Put { key: key.clone(), bytes: text.clone().into_bytes(), attachment: None });
+        }
         let session = self.session.clone();
         self.runtime.spawn(async move {
             let _ = session.put(key, text).encoding(zenoh::bytes::Encoding::APPLICATION_JSON).await;

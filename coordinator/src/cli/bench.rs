@@ -15,15 +15,15 @@ use common::simulate::{
     Integrator, Scenario, SimSettings, check_integrator, flops_per_simulation, fma_peak_flops, simulate_batch,
 };
 
-use crate::bus::ProblemShape;
-use crate::config::RunConfig;
-use crate::evaluator::{DirectEvaluator, Evaluator};
-use crate::optimizer::{Candidate, CandidateId};
-use crate::transport::make_evaluator;
+use coordinator::bus::ProblemShape;
+use coordinator::config::RunConfig;
+use coordinator::evaluator::{DirectEvaluator, Evaluator};
+use coordinator::optimizer::{Candidate, CandidateId};
+use coordinator::transport::make_evaluator;
 
-use crate::optimizer::random::RandomStream;
-use crate::optimizer::sorting::non_dominated_ranks;
-use crate::optimizer::{Nsga2, Nsga2Params};
+use coordinator::optimizer::random::RandomStream;
+use coordinator::optimizer::sorting::non_dominated_ranks;
+use coordinator::optimizer::{Nsga2, Nsga2Params};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum Part {
@@ -195,8 +195,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
 /// back its previous one-candidate lease and getting the next, in a generation large enough never
 /// to run dry. Returns the median over `repeat` rounds of the time per pull, s.
 fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f64 {
-    use crate::bus::dispatcher::{Action, DispatchSettings, Dispatcher, Event, ProblemShape, PullId};
-    use common::protocol::{PullRequest, ResultBatch, ResultItem};
+    use coordinator::bus::dispatcher::{Action, DispatchSettings, Dispatcher, Event, ProblemShape, PullId};
+    use protocol::{PullRequest, ResultBatch, ResultItem};
     use rand::SeedableRng;
     let shape = ProblemShape { n_vars: 2, n_objectives: 2, n_constraints: 0 };
     // One candidate per lease, so that every pull does the same work whatever the worker count.
@@ -208,12 +208,12 @@ fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
         let names: Vec<String> =
-            (0..workers).map(|i| common::protocol::certified_name(&format!("worker-{i}"), i as u128)).collect();
+            (0..workers).map(|i| protocol::certified_name(&format!("worker-{i}"), i as u128)).collect();
         for name in &names {
             d.handle(now, Event::WorkerAppeared { name: name.clone() }, &mut out);
         }
         let n_items = (pulls + 2 * workers) as u32;
-        let items = (0..n_items).map(|i| common::protocol::WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
+        let items = (0..n_items).map(|i| protocol::WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
         d.handle(now, Event::Generation { generation: 1, items: items.collect(), oldest: 1 }, &mut out);
         let mut carry: Vec<Option<ResultBatch>> = vec![None; workers];
         let mut spent = Duration::ZERO;
@@ -230,14 +230,14 @@ fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f
             };
             out.clear();
             now += Duration::from_micros(10);
-            let event = Event::Pull { pull: PullId(k as u64), message: Ok(common::protocol::Message::Pull(request)) };
+            let event = Event::Pull { pull: PullId(k as u64), message: Ok(protocol::Message::Pull(request)) };
             let start = Instant::now();
             d.handle(now, event, &mut out);
             if k >= workers {
                 spent += start.elapsed();
             }
             for action in out.drain(..) {
-                if let Action::Reply { message: common::protocol::Message::Lease(l), .. } = action {
+                if let Action::Reply { message: protocol::Message::Lease(l), .. } = action {
                     let items = l.items.iter().map(|i| ResultItem {
                         generation: i.generation,
                         index: i.index,
@@ -283,8 +283,8 @@ fn bench_dispatcher(args: &BenchArgs) {
 /// At `cap` workers, each holding a pull (the first 100 with a lease): the median time for one more
 /// token to appear (someone must be evicted) and for one tick of the clock, s.
 fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
-    use crate::bus::dispatcher::{DispatchSettings, Dispatcher, Event, ProblemShape, PullId};
-    use common::protocol::{Message, PullRequest, WorkItem};
+    use coordinator::bus::dispatcher::{DispatchSettings, Dispatcher, Event, ProblemShape, PullId};
+    use protocol::{Message, PullRequest, WorkItem};
     use rand::SeedableRng;
     let shape = ProblemShape { n_vars: 2, n_objectives: 2, n_constraints: 0 };
     let settings = DispatchSettings { max_workers: cap, ..DispatchSettings::default() };
@@ -297,7 +297,7 @@ fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
         let items = (0..100).map(|i| WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
         d.handle(now, Event::Generation { generation: 1, items: items.collect(), oldest: 1 }, &mut out);
         for i in 0..cap {
-            let name = common::protocol::certified_name(&format!("s-{i}"), i as u128);
+            let name = protocol::certified_name(&format!("s-{i}"), i as u128);
             d.handle(now, Event::WorkerAppeared { name: name.clone() }, &mut out);
             let request = PullRequest {
                 worker: name,
@@ -312,7 +312,7 @@ fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
         let newcomers = 1_000;
         let start = Instant::now();
         for i in 0..newcomers {
-            let name = common::protocol::certified_name(&format!("newcomer-{i}"), i as u128);
+            let name = protocol::certified_name(&format!("newcomer-{i}"), i as u128);
             d.handle(now, Event::WorkerAppeared { name }, &mut out);
             out.clear();
         }
@@ -382,7 +382,7 @@ fn bench_bus(args: &BenchArgs) -> Result<()> {
             n_objectives: problem.objective_names().len(),
             n_constraints: problem.constraint_names().len(),
         };
-        let mut zenoh_eval = make_evaluator(&config, problem.clone(), &spec, shape)?;
+        let mut zenoh_eval = make_evaluator(&config, problem.clone(), &spec, shape, None)?;
         // Warm up: the worker finds the run, builds the problem, measures its speed.
         time_batches(zenoh_eval.as_mut(), &bounds, n, 3)?;
         // Bus and direct batches alternate, so that the VM's drift hits both alike.

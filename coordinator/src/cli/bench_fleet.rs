@@ -12,12 +12,12 @@ use anyhow::{Context, Result};
 
 use common::problems::{Diagnostic, Problem, ProblemSpec};
 
-use crate::bus::ProblemShape;
-use crate::config::RunConfig;
-use crate::latency_proxy::LatencyProxy;
-use crate::optimizer::Nsga2Params;
-use crate::run::optimise;
-use crate::transport::make_evaluator;
+use coordinator::bus::ProblemShape;
+use coordinator::config::RunConfig;
+use coordinator::latency_proxy::LatencyProxy;
+use coordinator::optimizer::Nsga2Params;
+use coordinator::run::optimise;
+use coordinator::transport::make_evaluator;
 
 const POPULATION: usize = 200;
 const GENERATIONS: usize = 30;
@@ -60,7 +60,7 @@ pub(super) fn bench_fleet(repeat: usize) -> Result<()> {
         let params =
             Nsga2Params { pop_size: POPULATION, generations: GENERATIONS, seed: 1, pipeline, ..Nsga2Params::default() };
         proxy.set_delay(Duration::from_millis(delay_ms));
-        let mut evaluator = make_evaluator(&config, problem.clone(), &spec, shape)?;
+        let mut evaluator = make_evaluator(&config, problem.clone(), &spec, shape, None)?;
         let outcome = optimise(problem.as_ref(), params.clone(), evaluator.as_mut(), &mut |_| {})?;
         let (first, last) = (outcome.history.first(), outcome.history.last());
         let seconds = last.zip(first).map_or(0.0, |(l, f)| l.elapsed_s - f.elapsed_s);
@@ -165,7 +165,7 @@ fn bench_scaling(endpoint: &str, repeat: usize) -> Result<()> {
                     pipeline,
                     ..Nsga2Params::default()
                 };
-                let mut evaluator = make_evaluator(&config, problem.clone(), &spec, shape)?;
+                let mut evaluator = make_evaluator(&config, problem.clone(), &spec, shape, None)?;
                 // Every worker serves the run before it starts (they find a new run within 0.25 s).
                 let joined = std::time::Instant::now();
                 while evaluator.workers().unwrap_or(0) < n {

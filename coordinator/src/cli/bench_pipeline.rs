@@ -10,10 +10,10 @@ use anyhow::Result;
 
 use common::problems::{Benchmark, Problem, ProblemSpec};
 
-use crate::evaluator::DirectEvaluator;
-use crate::indicators::{NORMALISED_REFERENCE, hypervolume, normalise};
-use crate::optimizer::Nsga2Params;
-use crate::run::optimise;
+use coordinator::evaluator::DirectEvaluator;
+use coordinator::indicators::{NORMALISED_REFERENCE, hypervolume, normalise};
+use coordinator::optimizer::Nsga2Params;
+use coordinator::run::optimise;
 
 const SEEDS: [u64; 5] = [1, 2, 3, 4, 5];
 const PIPELINES: [usize; 3] = [1, 2, 4];

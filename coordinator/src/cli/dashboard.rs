@@ -8,7 +8,7 @@ use clap::Args;
 
 use worker::session::BusOptions;
 
-use crate::dashboard::{Hub, feed, server};
+use coordinator::dashboard::{Hub, feed, server};
 
 #[derive(Args, Debug)]
 pub struct DashboardArgs {

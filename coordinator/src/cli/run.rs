@@ -11,8 +11,9 @@ use common::metrics::{ConstraintSpec, Metric};
 use common::problems::Aggregate;
 
 use super::Outcome;
-use crate::config::{Pick, ProblemName, ScenarioFlags, SuspensionChoice, TransportConfig, load_config};
-use crate::study::{StudyEnd, run_study};
+use coordinator::config::{ProblemName, ScenarioFlags, SuspensionChoice, TransportConfig, load_config};
+use coordinator::report::pick::Pick;
+use coordinator::study::{StudyEnd, StudyHooks, run_study};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -37,7 +38,7 @@ pub struct RunArgs {
     /// Generations bred ahead, 0 (standard NSGA-II, the default) to 8: with N, up to N + 1
     /// generations are evaluated at once, so workers do not wait at a generation's end. Same
     /// seed, same front, whatever the workers; the search differs from N = 0.
-    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(u64).range(0..=crate::optimizer::MAX_PIPELINE as u64))]
+    #[arg(long, allow_hyphen_values = true, value_parser = clap::value_parser!(u64).range(0..=coordinator::optimizer::MAX_PIPELINE as u64))]
     pipeline: Option<u64>,
     /// SBX crossover probability per pair (default 0.9).
     #[arg(long, allow_hyphen_values = true)]
@@ -123,7 +124,7 @@ fn set<T>(target: &mut T, value: Option<T>) {
 }
 
 /// The effective configuration: defaults, then the config file, then the flags.
-pub fn effective_config(args: &RunArgs) -> Result<crate::config::RunConfig> {
+pub fn effective_config(args: &RunArgs) -> Result<coordinator::config::RunConfig> {
     let mut c = load_config(args.config.as_deref(), &args.scenario)?;
     set(&mut c.problem.name, args.problem);
     set(&mut c.problem.suspension, args.suspension);
@@ -213,24 +214,27 @@ pub fn run(args: RunArgs, stop: &AtomicBool) -> Result<Outcome> {
         "give two or more objectives (got {})",
         config.objectives.objectives.len()
     );
-    crate::jobs::jobs(&config)?;
+    coordinator::jobs::jobs(&config)?;
     // Absolute paths, so that `coordinator resume` works from any directory.
     config.output.dir = std::path::absolute(&config.output.dir)?;
     if let Some(dir) = &config.output.checkpoint {
         config.output.checkpoint = Some(std::path::absolute(dir)?);
     }
-    if let Some(addr) = args.dashboard {
+    let tap = args.dashboard.map(|addr| -> Result<_> {
         anyhow::ensure!(
             !config.transport.direct,
             "--dashboard shows what a run publishes on its bus; --direct has none"
         );
-        let local = crate::dashboard::serve_in_process(addr)?;
+        let (tap, feed) = coordinator::tap::Tap::new();
+        let local = coordinator::dashboard::serve_in_process(addr, feed)?;
         if let Some(w) = super::dashboard::exposure_warning(&local) {
             eprintln!("{w}");
         }
         eprintln!("dashboard: http://{local}/");
-    }
-    run_study(&config, None, args.quiet, stop).map(outcome)
+        Ok(tap)
+    });
+    let tap = tap.transpose()?;
+    run_study(&config, None, &StudyHooks { stop, quiet: args.quiet, tap }).map(outcome)
 }
 
 #[derive(Args, Debug)]
@@ -243,9 +247,9 @@ pub struct ResumeArgs {
 }
 
 pub fn resume(args: ResumeArgs, stop: &AtomicBool) -> Result<Outcome> {
-    let checkpoint = crate::checkpoint::load(&args.dir)?;
+    let checkpoint = coordinator::checkpoint::load(&args.dir)?;
     let config = checkpoint.config.clone();
-    let jobs = crate::jobs::jobs(&config)?;
+    let jobs = coordinator::jobs::jobs(&config)?;
     anyhow::ensure!(
         checkpoint.job <= jobs.len(),
         "checkpoint {} names job {} of a study with {} jobs",
@@ -270,5 +274,5 @@ pub fn resume(args: ResumeArgs, stop: &AtomicBool) -> Result<Outcome> {
             checkpoint.state.optimizer.generation()
         );
     }
-    run_study(&config, Some(checkpoint), args.quiet, stop).map(outcome)
+    run_study(&config, Some(checkpoint), &StudyHooks { stop, quiet: args.quiet, tap: None }).map(outcome)
 }

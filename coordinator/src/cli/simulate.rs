@@ -9,9 +9,9 @@ use common::design::{DesignSpace, SuspensionKind};
 use common::model::N_STATE;
 use common::simulate::{check_integrator, simulate_traced};
 
-use crate::config::{ScenarioFlags, load_config};
-use crate::report::files::write_trace;
-use crate::report::summary::DesignSummary;
+use coordinator::config::{ScenarioFlags, load_config};
+use coordinator::report::files::write_trace;
+use coordinator::report::summary::DesignSummary;
 
 #[derive(Args, Debug)]
 pub struct SimulateArgs {

@@ -9,13 +9,12 @@ use anyhow::Result;
 use tokio::sync::mpsc;
 use zenoh::sample::SampleKind;
 
-use common::protocol::keys;
+use protocol::keys;
 
-use crate::live::keys as live_keys;
 use worker::session::{BusOptions, Role};
 
 use super::Hub;
-use super::tap::Sample;
+use crate::tap::Sample;
 
 /// Samples of one subscription queued at most (the bus holds the rest back, or drops them).
 const QUEUE: usize = 1024;
@@ -43,12 +42,12 @@ pub async fn from_bus(options: BusOptions, hub: Arc<Hub>) -> Result<()> {
         .await
         .map_err(zerr)?;
     let statuses = session
-        .declare_subscriber(live_keys::of_every_run("status"))
+        .declare_subscriber(keys::of_every_run("status"))
         .with(zenoh::handlers::FifoChannel::new(QUEUE))
         .await
         .map_err(zerr)?;
     let fronts = session
-        .declare_subscriber(live_keys::of_every_run("front"))
+        .declare_subscriber(keys::of_every_run("front"))
         .with(zenoh::handlers::FifoChannel::new(QUEUE))
         .await
         .map_err(zerr)?;
@@ -94,7 +93,7 @@ fn ask_for_wanted(session: &zenoh::Session, hub: &Arc<Hub>) {
         tokio::spawn(ask(session.clone(), keys::meta(&run), hub.clone(), run, true));
     }
     for run in fronts {
-        tokio::spawn(ask(session.clone(), live_keys::front(&run), hub.clone(), run, false));
+        tokio::spawn(ask(session.clone(), keys::front(&run), hub.clone(), run, false));
     }
 }
 
@@ -103,7 +102,8 @@ fn put(sample: &zenoh::sample::Sample) -> Sample {
     let payload = sample.payload();
     let bytes =
         if payload.len() > super::state::MAX_FRONT_BYTES { Vec::new() } else { payload.to_bytes().into_owned() };
-    Sample::Put { key: sample.key_expr().as_str().to_string(), bytes }
+    let attachment = sample.attachment().map(|a| a.to_bytes().into_owned());
+    Sample::Put { key: sample.key_expr().as_str().to_string(), bytes, attachment }
 }
 
 /// Asks a run's queryable once (its meta, or its latest front) and hands the first answer on.

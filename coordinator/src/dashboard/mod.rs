@@ -6,7 +6,7 @@
 //! # Layout
 //! - [`state`]: what is known of the runs, a pure bounded struct fed by samples; every message
 //!   from the bus checked before it is kept.
-//! - [`tap`]: the in-process feed (a run's messages handed over inside the process).
+//! - the in-process feed ([`crate::tap`]) hands this process's runs' messages over directly.
 //! - [`feed`]: the Zenoh feed: coordinator tokens, status and front keys, meta and front queries.
 //! - [`simulate`]: a clicked front member's time responses, simulated here.
 //! - [`server`]: the HTTP server (axum): the page, its events, the CSV and the simulation.
@@ -16,7 +16,6 @@ pub mod feed;
 pub mod server;
 pub mod simulate;
 pub mod state;
-pub mod tap;
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -26,8 +25,8 @@ use std::time::Instant;
 use serde_json::{Value, json};
 use tokio::sync::watch;
 
+use crate::tap::Sample;
 use state::Board;
-use tap::Sample;
 
 /// How the dashboard reaches its runs, for the page's header.
 #[derive(Clone, Debug, Default)]
@@ -123,10 +122,9 @@ impl Hub {
     }
 }
 
-/// The dashboard of `coordinator run --dashboard ADDR`: this process's runs, through the tap,
-/// served from a thread of its own until the process exits.
-pub fn serve_in_process(addr: SocketAddr) -> anyhow::Result<SocketAddr> {
-    let rx = tap::install().ok_or_else(|| anyhow::anyhow!("a dashboard is already serving this process"))?;
+/// The dashboard of `coordinator run --dashboard ADDR`: the runs given the tap whose receiver
+/// is `rx`, served from a thread of its own until the process exits.
+pub fn serve_in_process(addr: SocketAddr, rx: tokio::sync::mpsc::Receiver<Sample>) -> anyhow::Result<SocketAddr> {
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
     let listener = runtime.block_on(server::bind(addr))?;
     let local = listener.local_addr()?;

@@ -19,7 +19,7 @@ use axum::routing::get;
 use serde::Deserialize;
 use tokio::sync::Semaphore;
 
-use common::protocol;
+use protocol;
 
 use super::{Hub, Seen, simulate};
 

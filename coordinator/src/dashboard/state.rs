@@ -10,11 +10,11 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use common::problems::ProblemSpec;
-use common::protocol::{self, Message};
+use protocol::{self, Message};
 
-use crate::live::keys;
+use protocol::keys;
 
-use super::tap::Sample;
+use crate::tap::Sample;
 
 /// Runs kept at once: beyond it the oldest ended run is forgotten, or the new run ignored.
 pub const MAX_RUNS: usize = 32;
@@ -509,7 +509,7 @@ impl Board {
                     }
                 }
             }
-            Sample::Put { key, bytes } => {
+            Sample::Put { key, bytes, .. } => {
                 let Some((run, leaf)) = keys::run_and_leaf(&key) else { return self.refuse(None) };
                 let run = run.to_string();
                 let applied = match leaf {
@@ -648,7 +648,7 @@ mod tests {
     }
 
     fn put(leaf: &str, bytes: Vec<u8>) -> Sample {
-        Sample::Put { key: format!("suspension-opt/{RUN}/{leaf}"), bytes }
+        Sample::Put { key: format!("suspension-opt/{RUN}/{leaf}"), bytes, attachment: None }
     }
 
     fn front(generation: u64, n: u64) -> Value {
@@ -739,7 +739,7 @@ mod tests {
         assert_eq!(b.runs[RUN].malformed, n + 3);
         assert_eq!(b.runs[RUN].status, good, "nothing of them kept");
         assert!(b.runs[RUN].front.is_none());
-        b.apply(1.0, Sample::Put { key: "suspension-opt/not-a-run/status".into(), bytes: vec![] });
+        b.apply(1.0, Sample::Put { key: "suspension-opt/not-a-run/status".into(), bytes: vec![], attachment: None });
         assert_eq!(b.malformed, n + 4);
         assert_eq!(b.runs.len(), 1);
     }

@@ -8,9 +8,10 @@ use anyhow::Result;
 use common::design::SuspensionKind;
 
 use super::Chosen;
-use crate::config::{Pick, RunConfig};
+use crate::config::RunConfig;
 use crate::indicators::{NORMALISED_REFERENCE, hypervolume, normalise};
 use crate::jobs::problem_spec;
+use crate::report::pick::Pick;
 
 /// The paper's chosen designs (its Table 3), passive, active, semi-active.
 pub(crate) const PAPER_SEAT: [f64; 3] = [3.06, 1.08, 1.2];

@@ -1,6 +1,19 @@
 //! Which design of a front is the chosen one (`--pick`).
 
-use crate::config::Pick;
+use serde::{Deserialize, Serialize};
+
+/// How the chosen design of a front is picked.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pick {
+    /// The front member farthest from the line through its two extremes (normalised objectives).
+    #[default]
+    Knee,
+    /// The smallest peak seat acceleration (first objective).
+    MinSeat,
+    /// The smallest peak roll (second objective).
+    MinRoll,
+}
 
 /// Index of the chosen design among objective vectors (first two objectives).
 ///

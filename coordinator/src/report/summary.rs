@@ -29,7 +29,7 @@ impl DesignSummary {
 /// `chosen.json`: how the design was picked, its variables, and its summary.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ChosenDocument {
-    pub pick: crate::config::Pick,
+    pub pick: crate::report::pick::Pick,
     pub variables: IndexMap<String, f64>,
     #[serde(flatten)]
     pub summary: DesignSummary,

@@ -7,8 +7,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicIsize, Ordering};
 use std::time::Duration;
 
-use common::protocol::ResultBatch;
-use coordinator::bus::dispatcher::DispatchSettings;
+use dispatcher::DispatchSettings;
+use protocol::ResultBatch;
 use support::*;
 
 struct Counting;
@@ -52,7 +52,7 @@ fn overdue_ids_accumulate_while_a_generation_lasts() {
     }
     // A population of 1000, so that the overdue budget (2 x 1000 candidates) is never reached.
     h.generation(1, 1000);
-    let mut pulls: Vec<Option<coordinator::bus::dispatcher::PullId>> = vec![None; names.len()];
+    let mut pulls: Vec<Option<dispatcher::PullId>> = vec![None; names.len()];
     let mut sample = |h: &mut Harness, cycles: usize| {
         for _ in 0..cycles {
             for (i, n) in names.iter().enumerate() {

@@ -6,8 +6,8 @@ mod support;
 use std::time::Duration;
 
 use common::problems::{Evaluation, Scores};
-use common::protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, WorkItem, limits};
-use coordinator::bus::dispatcher::{Action, DispatchSettings, Event, Source};
+use dispatcher::{Action, DispatchSettings, Event, Source};
+use protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, WorkItem, limits};
 use support::*;
 
 fn ms(n: u64) -> Duration {
@@ -400,7 +400,7 @@ fn a_flood_of_bad_messages_writes_a_line_per_reason_and_counts_the_rest() {
     let mut h = Harness::new(DispatchSettings::default());
     h.generation(1, 4);
     for _ in 0..10_000 {
-        h.pull_raw(Err(common::protocol::DecodeError::NotOurs));
+        h.pull_raw(Err(protocol::DecodeError::NotOurs));
         let mut r = request("w", None);
         r.problem_digest = 1;
         h.pull(r);

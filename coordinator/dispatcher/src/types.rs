@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use common::log_limit::LogLine;
 use common::problems::Evaluation;
-use common::protocol::{DecodeError, LeaseId, Message, WorkItem};
+use protocol::{DecodeError, LeaseId, Message, WorkItem};
 
 /// Time on the dispatcher's clock: since an arbitrary start (the adapter's start, or a test's).
 pub type Now = Duration;

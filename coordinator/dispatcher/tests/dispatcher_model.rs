@@ -18,9 +18,9 @@ use std::collections::{HashMap, HashSet};
 use std::time::Duration;
 
 use common::problems::Scores;
-use common::protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, WorkItem};
-use coordinator::bus::dispatcher::{Action, DispatchSettings, Event, PullId, Source};
+use dispatcher::{Action, DispatchSettings, Event, PullId, Source};
 use proptest::prelude::*;
+use protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, WorkItem};
 use support::*;
 
 const MAX_WORKERS: usize = 48;
@@ -184,7 +184,7 @@ impl World {
     }
 
     /// Sends a pull, remembering which name sent it.
-    fn send(&mut self, request: common::protocol::PullRequest) -> PullId {
+    fn send(&mut self, request: protocol::PullRequest) -> PullId {
         let name = request.worker.clone();
         let pull = self.h.pull(request);
         self.pull_name.insert(pull, name);

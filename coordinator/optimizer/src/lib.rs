@@ -3,6 +3,7 @@
 //! for, and results are put back by candidate id, so the arrival order of results cannot change a
 //! run.
 
+pub mod indicators;
 pub mod operators;
 pub mod random;
 pub mod sorting;

@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::problems::{Evaluation, ProblemSpec};
+use common::problems::{Evaluation, ProblemSpec};
 
 /// Marks our messages ("SUSP"); bytes that do not start with it are not ours.
 pub const MAGIC: u32 = 0x5355_5350;
@@ -86,6 +86,24 @@ pub mod keys {
     /// Where the coordinator publishes the run's progress as JSON.
     pub fn status(run: &str) -> String {
         format!("{ROOT}/{run}/status")
+    }
+
+    /// Where the coordinator publishes the run's current front as JSON (at most once a second,
+    /// when it changed), and answers queries with the latest one.
+    pub fn front(run: &str) -> String {
+        format!("{ROOT}/{run}/front")
+    }
+
+    /// Matches the key `leaf` (`status`, `front`) of every run.
+    pub fn of_every_run(leaf: &str) -> String {
+        format!("{ROOT}/*/{leaf}")
+    }
+
+    /// The run id and the leaf of a key `ROOT/RUN/LEAF`, if the run id is valid.
+    pub fn run_and_leaf(key: &str) -> Option<(&str, &str)> {
+        let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
+        let (run, leaf) = rest.split_once('/')?;
+        super::valid_run_id(run).then_some((run, leaf))
     }
 }
 
@@ -310,7 +328,7 @@ pub fn problem_digest(problem: &ProblemSpec) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::problems::Scores;
+    use common::problems::Scores;
 
     fn samples() -> Vec<Message> {
         vec![
@@ -344,7 +362,7 @@ mod tests {
             Message::Done(DoneReply { acked: Some(LeaseId(1)) }),
             Message::Meta(RunMeta {
                 run: "0123456789abcdef0123456789abcdef".into(),
-                problem: ProblemSpec::Benchmark(crate::problems::Benchmark::Zdt1),
+                problem: ProblemSpec::Benchmark(common::problems::Benchmark::Zdt1),
                 problem_digest: 9,
             }),
         ]
@@ -405,6 +423,9 @@ mod tests {
         assert_eq!(keys::run_of_coordinator("suspension-opt/not-a-run/coordinator"), None);
         assert_eq!(keys::worker_of(&keys::worker(run, "h-1-2")), Some("h-1-2"));
         assert!(!valid_run_id("0123"));
+        assert_eq!(keys::run_and_leaf(&keys::front(run)), Some((run, "front")));
+        assert_eq!(keys::run_and_leaf("suspension-opt/zz/status"), None);
+        assert_eq!(keys::of_every_run("status"), "suspension-opt/*/status");
     }
 
     #[test]

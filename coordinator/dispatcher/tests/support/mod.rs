@@ -7,8 +7,8 @@ use std::collections::HashMap;
 use std::time::Duration;
 
 use common::problems::{Evaluation, Scores};
-use common::protocol::{LeaseId, LeaseReply, Message, PullRequest, ResultBatch, ResultItem, WorkItem};
-use coordinator::bus::dispatcher::{Action, DispatchSettings, Dispatcher, Event, ProblemShape, PullId, Source};
+use dispatcher::{Action, DispatchSettings, Dispatcher, Event, ProblemShape, PullId, Source};
+use protocol::{LeaseId, LeaseReply, Message, PullRequest, ResultBatch, ResultItem, WorkItem};
 use rand::SeedableRng;
 
 pub const DIGEST: u64 = 0xfeed;
@@ -42,7 +42,7 @@ pub fn key_of(base: &str) -> u128 {
 
 /// The name a test worker called `base` goes by: `base-` and the digest of its key.
 pub fn name(base: &str) -> String {
-    common::protocol::certified_name(base, key_of(base))
+    protocol::certified_name(base, key_of(base))
 }
 
 /// A pull by the test worker `base` (its certified name and key).
@@ -141,7 +141,7 @@ impl Harness {
     }
 
     /// Sends a pull; its id (the answer may come now or later).
-    pub fn pull_raw(&mut self, message: Result<Message, common::protocol::DecodeError>) -> PullId {
+    pub fn pull_raw(&mut self, message: Result<Message, protocol::DecodeError>) -> PullId {
         let pull = PullId(self.next_pull);
         self.next_pull += 1;
         self.handle(Event::Pull { pull, message });

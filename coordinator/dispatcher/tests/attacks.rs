@@ -6,8 +6,8 @@ mod support;
 
 use std::time::Duration;
 
-use common::protocol::{LeaseReply, Message, ResultBatch};
-use coordinator::bus::dispatcher::{Action, DispatchSettings, PullId, Source};
+use dispatcher::{Action, DispatchSettings, PullId, Source};
+use protocol::{LeaseReply, Message, ResultBatch};
 use support::*;
 
 fn ms(n: u64) -> Duration {
@@ -364,7 +364,7 @@ fn a_late_honest_result_that_differs_from_the_recorded_one_is_a_mismatch() {
         items: l
             .items
             .iter()
-            .map(|w| common::protocol::ResultItem {
+            .map(|w| protocol::ResultItem {
                 generation: w.generation,
                 index: w.index,
                 evaluation: Ok(common::problems::Scores { objectives: vec![-1e9, -1e9], constraints: vec![] }),
@@ -397,6 +397,6 @@ fn a_worker_served_from_a_pull_before_its_token_is_waited_for_at_the_end() {
     h.appear("w");
     let lease = h.lease_of(early).expect("served when the token appears");
     assert_eq!(lease.items.len(), 2);
-    h.handle(coordinator::bus::dispatcher::Event::Finish);
+    h.handle(dispatcher::Event::Finish);
     assert!(!h.d.is_done(h.now), "the worker holds a lease and was never told Done, yet is_done is true");
 }

@@ -2,7 +2,7 @@
 //! Events go in (a pull with the results it carries, a worker's liveliness token appearing or
 //! vanishing, a new generation, the end of the run, a clock tick) and actions come out (replies to
 //! pulls, recorded results, log lines). It never touches Zenoh, threads or a clock: the time is an
-//! argument, so tests drive it with a fake one. [`super`] is the thin Zenoh adapter around it.
+//! argument, so tests drive it with a fake one. `coordinator::bus` is the thin Zenoh adapter around it.
 //!
 //! Nothing a participant sends is trusted. What holds whatever arrives (checked after every step
 //! of random interleavings of honest and hostile workers by `tests/dispatcher_model.rs`):
@@ -30,7 +30,7 @@ use rand_chacha::ChaCha20Rng;
 
 use common::log_limit::{Level, LogLimiter, LogLine};
 use common::problems::Evaluation;
-use common::protocol::{
+use protocol::{
     self, DecodeError, DoneReply, LeaseId, LeaseReply, Message, PullRequest, ResultBatch, WaitReply, WorkItem, limits,
 };
 
@@ -226,8 +226,9 @@ pub struct Dispatcher {
     /// pulled: while one is around, it judges candidates that killed others.
     record_holders: usize,
     last_record_pull: Option<Now>,
-    /// Keys the digests of worker names in `lost_by`.
-    names: std::hash::RandomState,
+    /// Keys the digests of worker names in `lost_by` (drawn from the id stream: not guessable by
+    /// a worker choosing names that collide).
+    names: (u64, u64),
     last_generation_time: Option<Duration>,
     /// The last closed generation's number and the digests of its results by candidate index, to
     /// compare late ones.
@@ -271,6 +272,8 @@ fn saturating_duration(seconds: f64, max: Duration) -> Duration {
 impl Dispatcher {
     pub fn new(run: String, digest: u64, shape: ProblemShape, settings: DispatchSettings, ids: ChaCha20Rng) -> Self {
         let log = LogLimiter::new(settings.log_period);
+        let mut ids = ids;
+        let names = (ids.next_u64(), ids.next_u64());
         Self {
             run,
             digest,
@@ -296,7 +299,7 @@ impl Dispatcher {
             speeds: BTreeMap::new(),
             record_holders: 0,
             last_record_pull: None,
-            names: std::hash::RandomState::new(),
+            names,
             last_generation_time: None,
             past: None,
             stalled: false,

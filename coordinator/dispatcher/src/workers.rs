@@ -37,7 +37,10 @@ impl Dispatcher {
     }
 
     pub(super) fn name_digest(&self, name: &str) -> u64 {
-        std::hash::BuildHasher::hash_one(&self.names, name)
+        use std::hash::{Hash, Hasher};
+        let mut hasher = std::hash::DefaultHasher::new();
+        (self.names, name).hash(&mut hasher);
+        hasher.finish()
     }
 
     pub(super) fn on_appeared(&mut self, now: Now, name: String, out: &mut Vec<Action>) {
