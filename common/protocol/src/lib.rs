@@ -8,6 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod identity;
+
 use common::problems::{Evaluation, ProblemSpec};
 
 /// Marks our messages ("SUSP"); bytes that do not start with it are not ours.
