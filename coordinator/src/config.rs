@@ -279,10 +279,30 @@ pub struct TransportConfig {
     #[arg(long, env = "COORDINATOR_WAIT_FOR_ROUTER_S", value_parser = positive_seconds)]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub wait_for_router_s: Option<f64>,
+    /// The owner part of this coordinator's run ids (`OWNER.HEX`): on a secured router, its role
+    /// (the access control gives each owner the keys `suspension-opt/OWNER.$*/...`). Default: the
+    /// user name of `--zenoh-config`'s user/password, else the common name of its client
+    /// certificate, else `open`.
+    #[arg(long, env = "COORDINATOR_OWNER", value_parser = owner_name)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub owner: Option<String>,
     /// Keys of the table this program does not know: refused when the file is read.
     #[arg(skip)]
     #[serde(flatten, skip_serializing)]
     pub unknown: std::collections::BTreeMap<String, toml::Value>,
+}
+
+/// An owner name of a run id (1 to 32 bytes of `[A-Za-z0-9_-]`).
+fn owner_name(text: &str) -> Result<String, String> {
+    if protocol::identity::valid_owner(text) {
+        Ok(text.to_string())
+    } else {
+        Err(format!(
+            "`{}` is not an owner name: 1 to {} bytes of [A-Za-z0-9_-]",
+            protocol::printable(text, 40),
+            protocol::identity::MAX_OWNER_BYTES
+        ))
+    }
 }
 
 /// A finite number of seconds above zero.
@@ -304,6 +324,7 @@ impl TransportConfig {
             stall_timeout_s: self.stall_timeout_s.or(file.stall_timeout_s),
             max_workers: self.max_workers.or(file.max_workers),
             wait_for_router_s: self.wait_for_router_s.or(file.wait_for_router_s),
+            owner: self.owner.clone().or_else(|| file.owner.clone()),
             unknown: file.unknown.clone(),
         }
     }

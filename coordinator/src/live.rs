@@ -13,6 +13,12 @@ use crate::optimizer::{Individual, Nsga2Params};
 use crate::report::pick::Pick;
 use crate::run::RunState;
 
+/// A study's id, which names the runs of one study for viewers (it steers nothing): 32 lowercase
+/// hex digits.
+pub fn valid_study_id(study: &str) -> bool {
+    study.len() == 32 && study.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+}
+
 /// Most front members in one message (a larger front is thinned evenly; `total` tells).
 pub const MAX_FRONT_POINTS: usize = 500;
 /// Most hypervolume samples in one message (the history is thinned evenly, the last one kept).

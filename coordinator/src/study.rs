@@ -32,6 +32,12 @@ pub enum StudyEnd {
     Stopped,
 }
 
+/// A fresh study id from the OS's randomness (see [`crate::live::valid_study_id`]).
+fn new_study_id() -> String {
+    let mut rng: rand_chacha::ChaCha20Rng = rand::make_rng();
+    format!("{:016x}{:016x}", rand::Rng::next_u64(&mut rng), rand::Rng::next_u64(&mut rng))
+}
+
 /// What the caller of a study hands it besides the configuration.
 pub struct StudyHooks<'a> {
     /// Set (on Ctrl-C, say) to stop after the generation under way.
@@ -57,7 +63,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHo
     };
     let generations = config.optimizer.generations;
     // Names this study's runs for live viewers, who show its kinds together (it steers nothing).
-    let study = crate::bus::new_run_id();
+    let study = new_study_id();
     for (j, job) in jobs.iter().enumerate().skip(first_job) {
         let problem: Arc<dyn Problem> = Arc::from(job.spec.build()?);
         let state = match resumed.take() {

@@ -8,7 +8,7 @@ use anyhow::Result;
 
 use common::problems::{Problem, ProblemSpec};
 
-use crate::bus::{ProblemShape, ZenohEvaluator, new_run_id};
+use crate::bus::{ProblemShape, ZenohEvaluator, new_run_identity};
 use crate::config::RunConfig;
 use crate::evaluator::{DirectEvaluator, Evaluator};
 use crate::tap::Tap;
@@ -34,10 +34,16 @@ pub fn make_evaluator(
         }
         None => runtime.block_on(t.bus.open())?,
     };
-    let run = new_run_id();
+    let identity = Arc::new(new_run_identity());
+    let owner = match &t.owner {
+        Some(owner) => owner.clone(),
+        None => t.bus.owner()?,
+    };
+    let run = protocol::identity::run_id(&owner, &identity.public());
     let evaluator = ZenohEvaluator::start(
         runtime.clone(),
         session.clone(),
+        identity,
         run.clone(),
         spec.clone(),
         shape,

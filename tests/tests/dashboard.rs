@@ -217,10 +217,10 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
 
     // Rubbish on the bus is counted, never shown.
     let before = browser.eval("+document.getElementById('malformed').textContent").as_u64().unwrap();
-    put_on_bus(port, "suspension-opt/0123456789abcdef0123456789abcdef/status", b"{not json");
+    put_on_bus(port, "suspension-opt/open.0123456789abcdef0123456789abcdef/status", b"{not json");
     put_on_bus(
         port,
-        "suspension-opt/0123456789abcdef0123456789abcdef/status",
+        "suspension-opt/open.0123456789abcdef0123456789abcdef/status",
         br#"{"problem":"<img src=x onerror=alert(1)>","generation":1,"generations":2,"evaluations":1,"evaluations_per_s":1,"hypervolume":0,"n_feasible":0,"workers":0,"elapsed_s":1,"finished":false}"#,
     );
     browser.wait_for(

@@ -92,6 +92,30 @@ impl BusOptions {
         Ok(config)
     }
 
+    /// Who this process is on a secured router, as the owner part of the run ids it makes: the user
+    /// name of `--zenoh-config`'s user/password, else the common name of its client certificate
+    /// (mutual TLS), else `open` (no credentials: an open router has no roles). A name that cannot
+    /// be an owner is an error naming it.
+    pub fn owner(&self) -> Result<String> {
+        let Some(path) = &self.zenoh_config else { return Ok("open".into()) };
+        let config =
+            zenoh::Config::from_file(path).map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", path.display()))?;
+        let text = |key: &str| config.get_json(key).ok().and_then(|j| serde_json::from_str::<String>(&j).ok());
+        let owner = match (text("transport/auth/usrpwd/user"), text("transport/link/tls/connect_certificate")) {
+            (Some(user), _) => user,
+            (None, Some(certificate)) => certificate_common_name(std::path::Path::new(&certificate))?,
+            (None, None) => return Ok("open".into()),
+        };
+        anyhow::ensure!(
+            protocol::identity::valid_owner(&owner),
+            "the credentials of {} name `{}`, which cannot own runs (1 to {} bytes of [A-Za-z0-9_-]); give --owner",
+            path.display(),
+            protocol::printable(&owner, 40),
+            protocol::identity::MAX_OWNER_BYTES
+        );
+        Ok(owner)
+    }
+
     /// Opens a client or peer session; fails with the endpoints named when no router can be reached.
     pub async fn open(&self) -> Result<zenoh::Session> {
         self.open_with(self.zenoh_config(Role::ClientOrPeer)?).await
@@ -155,6 +179,17 @@ impl BusOptions {
             }
         })
     }
+}
+
+/// The common name of the first certificate in a PEM file.
+fn certificate_common_name(path: &std::path::Path) -> Result<String> {
+    let bytes =
+        std::fs::read(path).with_context(|| format!("cannot read the client certificate {}", path.display()))?;
+    let (_, pem) = x509_parser::pem::parse_x509_pem(&bytes)
+        .map_err(|e| anyhow::anyhow!("{} is not a PEM certificate: {e}", path.display()))?;
+    let certificate = pem.parse_x509().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let name = certificate.subject().iter_common_name().next().and_then(|cn| cn.as_str().ok().map(str::to_string));
+    name.ok_or_else(|| anyhow::anyhow!("the certificate {} has no common name", path.display()))
 }
 
 /// True for a Zenoh endpoint on this host only: `PROTO/127.x.y.z:PORT`, `PROTO/localhost:PORT`,

@@ -109,10 +109,7 @@ pub mod keys {
     }
 }
 
-/// A run id is 32 lowercase hex digits (128 random bits).
-pub fn valid_run_id(run: &str) -> bool {
-    run.len() == 32 && run.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
-}
+pub use identity::valid_run_id;
 
 /// A worker name: 1 to 64 bytes of `[A-Za-z0-9._-]`, so it is safe in a key expression and a log.
 pub fn valid_worker_name(name: &str) -> bool {
@@ -363,7 +360,7 @@ mod tests {
             Message::Wait(WaitReply { acked: None, retry_after_ms: 50 }),
             Message::Done(DoneReply { acked: Some(LeaseId(1)) }),
             Message::Meta(RunMeta {
-                run: "0123456789abcdef0123456789abcdef".into(),
+                run: "open.0123456789abcdef0123456789abcdef".into(),
                 problem: ProblemSpec::Benchmark(common::problems::Benchmark::Zdt1),
                 problem_digest: 9,
             }),
@@ -420,7 +417,7 @@ mod tests {
 
     #[test]
     fn keys_name_one_run() {
-        let run = "0123456789abcdef0123456789abcdef";
+        let run = "open.0123456789abcdef0123456789abcdef";
         assert_eq!(keys::run_of_coordinator(&keys::coordinator(run)), Some(run));
         assert_eq!(keys::run_of_coordinator("suspension-opt/not-a-run/coordinator"), None);
         assert_eq!(keys::worker_of(&keys::worker(run, "h-1-2")), Some("h-1-2"));

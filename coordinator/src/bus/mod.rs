@@ -23,6 +23,7 @@ use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
 use common::problems::{Evaluation, ProblemSpec};
+use protocol::identity::Identity;
 use protocol::{self, Message, RunMeta, WorkItem, keys};
 use worker::session::payload_bytes;
 
@@ -85,10 +86,13 @@ pub struct ZenohEvaluator {
     _session: zenoh::Session,
 }
 
-/// A fresh 128-bit run id from the OS's randomness (it names the run, it does not steer it).
-pub fn new_run_id() -> String {
+/// A fresh identity for a run (its key from the OS's randomness: it names and certifies the run,
+/// it does not steer it).
+pub fn new_run_identity() -> Identity {
     let mut rng: rand_chacha::ChaCha20Rng = rand::make_rng();
-    format!("{:016x}{:016x}", rand::Rng::next_u64(&mut rng), rand::Rng::next_u64(&mut rng))
+    let mut seed = [0u8; 32];
+    rand::Rng::fill_bytes(&mut rng, &mut seed);
+    Identity::from_seed(&seed)
 }
 
 impl ZenohEvaluator {
@@ -96,6 +100,7 @@ impl ZenohEvaluator {
     pub fn start(
         runtime: Arc<tokio::runtime::Runtime>,
         session: zenoh::Session,
+        identity: Arc<Identity>,
         run: String,
         problem: ProblemSpec,
         shape: ProblemShape,
@@ -126,7 +131,8 @@ impl ZenohEvaluator {
                 .with(zenoh::handlers::FifoChannel::new(4096))
                 .await
                 .map_err(zerr)?;
-            let (live, live_task) = LivePublisher::start(session.clone(), run.clone(), meta.clone(), tap).await?;
+            let (live, live_task) =
+                LivePublisher::start(session.clone(), identity.clone(), run.clone(), meta.clone(), tap).await?;
             let meta_task = tokio::spawn(async move {
                 while let Ok(query) = meta_queryable.recv_async().await {
                     let _ = query.reply(query.key_expr().clone(), meta.clone()).await;

@@ -10,6 +10,7 @@ use std::sync::{Arc, Mutex};
 use anyhow::Result;
 use serde_json::Value;
 
+use protocol::identity::{Identity, Seal};
 use protocol::keys;
 
 use crate::tap::{Sample, Tap};
@@ -18,7 +19,8 @@ use crate::tap::{Sample, Tap};
 struct Latest {
     seq: u64,
     status: Option<Value>,
-    front: Option<String>,
+    /// The latest front and its seal.
+    front: Option<(String, Vec<u8>)>,
 }
 
 /// A run's live keys. Cheap to clone (the run loop and the bus adapter share one).
@@ -26,6 +28,8 @@ struct Latest {
 pub struct LivePublisher {
     runtime: tokio::runtime::Handle,
     session: zenoh::Session,
+    /// The run's key: every put carries its seal, so viewers can tell it from a forgery.
+    identity: Arc<Identity>,
     run: String,
     latest: Arc<Mutex<Latest>>,
     tap: Option<Tap>,
@@ -36,6 +40,7 @@ impl LivePublisher {
     /// dashboard, if any, of the run and its meta.
     pub async fn start(
         session: zenoh::Session,
+        identity: Arc<Identity>,
         run: String,
         meta: Vec<u8>,
         tap: Option<Tap>,
@@ -48,18 +53,19 @@ impl LivePublisher {
             .await
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let shared = latest.clone();
+        let key = keys::front(&run);
         let task = tokio::spawn(async move {
             while let Ok(query) = queryable.recv_async().await {
                 let front = shared.lock().expect("live state lock").front.clone();
-                if let Some(front) = front {
-                    let _ = query.reply(query.key_expr().clone(), front).await;
+                if let Some((front, seal)) = front {
+                    let _ = query.reply(key.clone(), front).attachment(seal).await;
                 }
             }
         });
         if let Some(tap) = &tap {
             tap.offer(Sample::Announced { run: run.clone(), meta: Some(meta) });
         }
-        let publisher = Self { runtime: tokio::runtime::Handle::current(), session, run, latest, tap };
+        let publisher = Self { runtime: tokio::runtime::Handle::current(), session, identity, run, latest, tap };
         Ok((publisher, task))
     }
 
@@ -92,9 +98,10 @@ impl LivePublisher {
     }
 
     pub fn front(&self, front: &Value) {
-        let text = front.to_string();
-        self.latest.lock().expect("live state lock").front = Some(text.clone());
-        self.put(keys::front(&self.run), text);
+        let (key, text) = (keys::front(&self.run), front.to_string());
+        let seal = Seal::new(&self.identity, &key, text.as_bytes()).to_bytes();
+        self.latest.lock().expect("live state lock").front = Some((text.clone(), seal));
+        self.put(key, text);
     }
 
     /// The run is over (its evaluator is dropped).
@@ -105,12 +112,17 @@ impl LivePublisher {
     }
 
     fn put(&self, key: String, text: String) {
+        let seal = Seal::new(&self.identity, &key, text.as_bytes()).to_bytes();
         if let Some(tap) = &self.tap {
-            tap.offer(Sample::Put { key: key.clone(), bytes: text.clone().into_bytes(), attachment: None });
+            tap.offer(Sample::Put {
+                key: key.clone(),
+                bytes: text.clone().into_bytes(),
+                attachment: Some(seal.clone()),
+            });
         }
         let session = self.session.clone();
         self.runtime.spawn(async move {
-            let _ = session.put(key, text).encoding(zenoh::bytes::Encoding::APPLICATION_JSON).await;
+            let _ = session.put(key, text).encoding(zenoh::bytes::Encoding::APPLICATION_JSON).attachment(seal).await;
         });
     }
 }

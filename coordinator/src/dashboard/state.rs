@@ -208,7 +208,7 @@ impl Status {
             elapsed_s: non_negative(raw.elapsed_s, "elapsed_s")?,
             finished: raw.finished,
             stalled: raw.stalled,
-            study: raw.study.filter(|s| protocol::valid_run_id(s)),
+            study: raw.study.filter(|s| crate::live::valid_study_id(s)),
             job: raw.job.map(count).transpose()?,
             jobs: raw.jobs.map(count).transpose()?,
             label: raw.label.map(|l| text(&l, "label")).transpose()?,
@@ -627,7 +627,7 @@ impl Board {
 mod tests {
     use super::*;
 
-    const RUN: &str = "0123456789abcdef0123456789abcdef";
+    const RUN: &str = "open.0123456789abcdef0123456789abcdef";
 
     fn status(generation: u64, finished: bool, seq: u64) -> Sample {
         let workers = json!({"present": 1, "deaths": 1, "untracked": 0,
