@@ -8,7 +8,7 @@ use anyhow::Result;
 
 use common::problems::{Problem, ProblemSpec};
 
-use crate::bus::{ProblemShape, ZenohEvaluator, new_run_identity};
+use crate::bus::{BusRun, ProblemShape, ZenohEvaluator, new_run_identity};
 use crate::config::RunConfig;
 use crate::evaluator::{DirectEvaluator, Evaluator};
 use crate::tap::Tap;
@@ -40,16 +40,8 @@ pub fn make_evaluator(
         None => t.bus.owner()?,
     };
     let run = protocol::identity::run_id(&owner, &identity.public());
-    let evaluator = ZenohEvaluator::start(
-        runtime.clone(),
-        session.clone(),
-        identity,
-        run.clone(),
-        spec.clone(),
-        shape,
-        t.dispatch_settings(),
-        tap,
-    )?;
+    let bus_run = BusRun { identity, run: run.clone(), problem: spec.clone(), shape, settings: t.dispatch_settings() };
+    let evaluator = ZenohEvaluator::start(runtime.clone(), session.clone(), bus_run, tap)?;
     if t.bus.is_local() {
         // The in-process mode: a worker loop on the same session, the same code path as a remote one.
         let options = worker::WorkerOptions {

@@ -95,18 +95,25 @@ pub fn new_run_identity() -> Identity {
     Identity::from_seed(&seed)
 }
 
+/// What a run on the bus is: who runs it, on what problem, dispatched how.
+pub struct BusRun {
+    /// The coordinator's key for this run; `run` is derived from it.
+    pub identity: Arc<Identity>,
+    pub run: String,
+    pub problem: ProblemSpec,
+    pub shape: ProblemShape,
+    pub settings: DispatchSettings,
+}
+
 impl ZenohEvaluator {
     /// Announces a run on `session` and starts serving its pulls.
     pub fn start(
         runtime: Arc<tokio::runtime::Runtime>,
         session: zenoh::Session,
-        identity: Arc<Identity>,
-        run: String,
-        problem: ProblemSpec,
-        shape: ProblemShape,
-        settings: DispatchSettings,
+        bus_run: BusRun,
         tap: Option<Tap>,
     ) -> Result<Self> {
+        let BusRun { identity, run, problem, shape, settings } = bus_run;
         let shared = Arc::new(Mutex::new(Shared::default()));
         let (commands, command_rx) = mpsc::unbounded_channel();
         let (results_tx, results) = mpsc::unbounded_channel();
