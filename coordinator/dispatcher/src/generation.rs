@@ -43,6 +43,9 @@ impl Dispatcher {
         }
         self.stalled = false;
         let n = items.len();
+        let (seed, fraction) = (self.settings.verify_seed, self.settings.verify_fraction);
+        let needed =
+            items.iter().map(|item| if votes::picked(seed, number, item.index, fraction) { 2 } else { 1 }).collect();
         self.generations.push_back(Generation {
             number,
             items,
@@ -50,6 +53,9 @@ impl Dispatcher {
             recorded: vec![false; n],
             digests: vec![0; n],
             holders: vec![0; n],
+            proven_holders: vec![0; n],
+            needed,
+            votes: HashMap::new(),
             in_pending: vec![true; n],
             queued_at: vec![now; n],
             deaths: vec![0; n],
@@ -97,7 +103,7 @@ impl Dispatcher {
             if let Some(w) = self.workers.get_mut(&held.worker) {
                 w.owed_done = false;
             }
-            out.push(Action::Reply { pull: held.pull, message: Message::Done(DoneReply { acked: held.acked }) });
+            self.release(&held, Reply::Done, out);
         }
         for w in self.workers.values_mut() {
             w.held = None;
@@ -139,6 +145,7 @@ impl Dispatcher {
             Loss::Deadline => self.counters.requeued_deadline += requeued,
             Loss::RouterLost => self.counters.requeued_router_lost += requeued,
             Loss::Stalled => self.counters.requeued_stalled += requeued,
+            Loss::Silent => self.counters.requeued_lost_worker += requeued,
         }
         for i in poisoned {
             self.counters.poisoned += 1;
@@ -175,6 +182,7 @@ impl Dispatcher {
             return false;
         }
         *slot = true;
+        g.votes.remove(&position);
         let index = g.items[position as usize].index;
         g.digests[position as usize] = digest(&evaluation);
         g.n_recorded += 1;

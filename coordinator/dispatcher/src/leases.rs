@@ -48,6 +48,7 @@ impl Dispatcher {
     pub(super) fn deactivate(&mut self, id: LeaseId, lease: &Lease) {
         self.deadlines.remove(&(lease.deadline, id));
         self.copyable.remove(&(lease.issued, id));
+        self.unproven_leases.remove(&(lease.issued, id));
         // What this lease held may now be held once only, by a related lease: copyable again.
         for other in &lease.related {
             if let Some(l) = self.leases.get(other)
@@ -63,6 +64,9 @@ impl Dispatcher {
         if let Some(g) = open_generation(&mut self.generations, lease.generation) {
             for &i in &lease.items {
                 g.holders[i as usize] = g.holders[i as usize].saturating_sub(1);
+                if lease.proven {
+                    g.proven_holders[i as usize] = g.proven_holders[i as usize].saturating_sub(1);
+                }
             }
         }
     }
@@ -88,6 +92,11 @@ impl Dispatcher {
             }
         }
         self.overdue_items += items.len();
+        if why == Loss::Deadline
+            && let Some(w) = self.workers.get_mut(&lease.worker)
+        {
+            w.lapsed_at = Some(now);
+        }
         self.leases.insert(id, lease);
         // Overdue leases are kept within a budget of twice the open generations' candidates.
         let budget = 2 * self.open_work().0;
@@ -171,6 +180,17 @@ impl Dispatcher {
             let source = Source::Lease { lease: id, worker: lease.worker.clone() };
             let bits = digest(&evaluation);
             let at = items[p];
+            // A candidate picked for verification, or a worker whose results are not taken alone:
+            // recorded once two workers agree.
+            let needs_agreement = open_generation(&mut self.generations, generation)
+                .is_some_and(|g| !g.recorded[at as usize] && (g.needed[at as usize] >= 2 || g.votes.contains_key(&at)))
+                || !self.trusted(sender);
+            if needs_agreement
+                && open_generation(&mut self.generations, generation).is_some_and(|g| !g.recorded[at as usize])
+            {
+                self.vote(now, generation, at, sender, evaluation);
+                continue;
+            }
             if !self.record(now, generation, at, evaluation, source) {
                 let first =
                     self.generations.iter().find(|g| g.number == generation).map_or(bits, |g| g.digests[at as usize]);
@@ -191,6 +211,10 @@ impl Dispatcher {
             }
         }
         complete &= returned.iter().all(|r| *r);
+        if !was_active && complete {
+            // Late but whole: it evaluates what it is given (its speed is not taken from it).
+            self.grant_record(sender);
+        }
         if was_active {
             let returned = Returned { generation, items: &items, returned: &returned, complete, on_time, issued };
             self.after_return(now, sender, returned);
@@ -246,10 +270,9 @@ impl Dispatcher {
                 w.quickest_return = Some(w.quickest_return.map_or(elapsed, |q| q.min(elapsed)));
                 let per_candidate = elapsed / n;
                 let previous = w.observed.replace(w.observed.map_or(per_candidate, |o| 0.5 * o + 0.5 * per_candidate));
-                let first_record = !std::mem::replace(&mut w.record, true);
                 let observed = w.observed;
-                self.record_holders += usize::from(first_record);
                 self.change_speed(previous, observed);
+                self.grant_record(sender);
             } else if !r.complete {
                 w.probation = true;
             }
@@ -272,6 +295,17 @@ impl Dispatcher {
             g.push_pending(i, now);
         }
         self.counters.requeued_returned_without += requeued;
+    }
+
+    /// A worker handed back a whole lease: from now on it has a track record in this run.
+    fn grant_record(&mut self, sender: &str) {
+        if let Some(w) = self.workers.get_mut(sender)
+            && !std::mem::replace(&mut w.record, true)
+        {
+            self.record_holders += 1;
+            let active = w.last_pull.is_some_and(|t| self.activity.contains(&(t, sender.into())));
+            self.proven_active += usize::from(active);
+        }
     }
 
     /// Late results of the previous generation, compared with what was recorded: a difference is
@@ -301,6 +335,9 @@ impl Dispatcher {
         if w.probation {
             return 1;
         }
+        // No track record: a small lease (its first, to measure it; an identity that keeps
+        // leases buys at most this much).
+        let unproven_cap = if w.record { usize::MAX } else { self.settings.unproven_lease_items.max(1) };
         // A lease should outlast the worker's round trip, or the round trip is paid per few
         // candidates: measured per candidate, a lease's time includes it, and sizing by that time
         // alone shrinks leases to one candidate behind a slow link.
@@ -318,12 +355,13 @@ impl Dispatcher {
         let by_lease_bytes = self.settings.max_lease_bytes / (8 * self.shape.n_vars + 24);
         let by_result_bytes = self.settings.max_result_bytes
             / (8 * (self.shape.n_objectives + self.shape.n_constraints) + 24 + limits::MAX_REASON_BYTES / 8);
-        let active = self.activity.len().max(1);
+        let active = self.sharers();
         // An idle worker always gets something while something is left.
         let by_tail = remaining.div_ceil(active).saturating_sub(w.outstanding).max(usize::from(w.outstanding == 0));
         let fair_share = n_items.div_ceil(active).saturating_sub(w.outstanding);
         by_time
             .max(1)
+            .min(unproven_cap)
             .min(by_lease_bytes)
             .min(by_result_bytes)
             .min(by_tail)
@@ -331,19 +369,33 @@ impl Dispatcher {
             .min(limits::MAX_LEASE_ITEMS)
     }
 
-    pub(super) fn make_lease(&mut self, now: Now, worker: &str, acked: Option<LeaseId>) -> Option<LeaseReply> {
+    pub(super) fn make_lease(&mut self, now: Now, worker: &str) -> Option<(LeaseId, Vec<WorkItem>)> {
         let w = self.workers.get(worker)?;
-        if w.leases.len() >= self.settings.max_leases_per_worker {
+        // Without a track record: one lease at a time, none for a moment after one lapsed.
+        let max_leases = if w.record { self.settings.max_leases_per_worker } else { 1 };
+        let lapsed = !w.record && w.lapsed_at.is_some_and(|t| now.saturating_sub(t) < self.settings.lease_floor);
+        if w.leases.len() >= max_leases || lapsed {
             return None;
         }
+        let proven = w.record;
         let per_candidate = w.observed.or(self.run_speed());
         let (n_items, remaining) = self.open_work();
         let size = self.lease_size(w, remaining, n_items);
         let excluded = (self.activity.len() > 1).then(|| self.name_digest(worker));
         // Candidates that lost a worker go to workers with a track record while one is around.
         let deaths_allowed = w.record || !self.record_holder_around(now);
-        let (mut generation, mut picked) = self.take_pending(now, size, excluded, deaths_allowed);
+        let (mut generation, mut picked) = self.take_pending(now, size, excluded, deaths_allowed, worker);
         let mut copy_of = None;
+        // Nothing queued: what workers without a track record hold goes to a proven one at once;
+        // then copies of leases that are late.
+        if picked.is_empty()
+            && proven
+            && let Some((original, of_generation, items)) = self.unproven_copies(worker, size)
+        {
+            self.counters.copied_from_unproven += items.len() as u64;
+            copy_of = Some(original);
+            (generation, picked) = (of_generation, items);
+        }
         if picked.is_empty()
             && let Some((original, of_generation, items)) = self.late_copies(now, worker)
         {
@@ -357,14 +409,22 @@ impl Dispatcher {
         let g = open_generation(&mut self.generations, generation)?;
         for &i in &picked {
             g.holders[i as usize] += 1;
+            g.proven_holders[i as usize] += u16::from(proven);
         }
         let items: Vec<WorkItem> = picked.iter().map(|&i| g.items[i as usize].clone()).collect();
+        let age = now.saturating_sub(g.started);
         let s = &self.settings;
-        let span = match per_candidate {
-            Some(per) => saturating_duration(s.deadline_factor * per * picked.len() as f64, s.max_deadline),
-            None => s.unmeasured_deadline,
+        let span = match (per_candidate, proven) {
+            (Some(per), true) => saturating_duration(s.deadline_factor * per * picked.len() as f64, s.max_deadline)
+                .clamp(s.lease_floor, s.max_deadline.max(s.lease_floor)),
+            (None, true) => s.unmeasured_deadline.clamp(s.lease_floor, s.max_deadline.max(s.lease_floor)),
+            // No track record: the fleet's measured speed, or (nothing measured yet) the
+            // generation's age, at least `unproven_floor`; never longer than a proven worker's.
+            (Some(per), false) => saturating_duration(s.deadline_factor * per * picked.len() as f64, s.lease_floor),
+            (None, false) => age.min(s.unmeasured_deadline),
         };
-        let deadline = now.saturating_add(span.clamp(s.lease_floor, s.max_deadline.max(s.lease_floor)));
+        let span = if proven { span } else { span.clamp(s.unproven_floor, s.lease_floor.max(s.unproven_floor)) };
+        let deadline = now.saturating_add(span);
         let id = next_id(&mut self.ids);
         let w = self.workers.get_mut(worker)?;
         w.leases.push(id);
@@ -383,12 +443,66 @@ impl Dispatcher {
             active: true,
             overdue_seq: None,
             related: copy_of.into_iter().collect(),
+            proven,
         };
         self.leases.insert(id, lease);
         self.deadlines.insert((deadline, id));
         self.copyable.insert((now, id));
+        if !proven {
+            self.unproven_leases.insert((now, id));
+        }
         self.counters.leases += 1;
-        Some(LeaseReply { acked, lease: id, items })
+        Some((id, items))
+    }
+
+    /// Candidates held only by workers without a track record, for an idle proven worker (no
+    /// age required: an identity that takes leases and keeps them delays nothing while a proven
+    /// worker is free), and the lease they copy. Leases whose candidates all have a proven holder
+    /// (or a result) leave the set as they are met.
+    pub(super) fn unproven_copies(&mut self, worker: &str, size: usize) -> Option<(LeaseId, u32, Vec<u32>)> {
+        let mut exhausted = Vec::new();
+        // The first lease copied from, its generation, and what is copied (from several of that
+        // generation's unproven leases, up to `size`).
+        let mut found: Option<(LeaseId, u32, Vec<u32>)> = None;
+        for &(issued, id) in &self.unproven_leases {
+            let Some(lease) = self.leases.get(&id).filter(|l| l.active) else {
+                exhausted.push((issued, id));
+                continue;
+            };
+            if &*lease.worker == worker || found.as_ref().is_some_and(|(_, g, _)| *g != lease.generation) {
+                continue;
+            }
+            let Some(g) = self.generations.iter().find(|g| g.number == lease.generation) else {
+                exhausted.push((issued, id));
+                continue;
+            };
+            let taken = found.as_ref().map_or(0, |(_, _, c)| c.len());
+            let copy: Vec<u32> = lease
+                .items
+                .iter()
+                .copied()
+                .filter(|&i| {
+                    let k = i as usize;
+                    !g.recorded[k] && g.proven_holders[k] == 0 && !g.votes.get(&i).is_some_and(|v| v.has(worker))
+                })
+                .take(size.max(1) - taken)
+                .collect();
+            if copy.is_empty() {
+                exhausted.push((issued, id));
+                continue;
+            }
+            match &mut found {
+                Some((_, _, items)) => items.extend(copy),
+                None => found = Some((id, lease.generation, copy)),
+            }
+            if found.as_ref().is_some_and(|(_, _, c)| c.len() >= size.max(1)) {
+                break;
+            }
+        }
+        for key in exhausted {
+            self.unproven_leases.remove(&key);
+        }
+        found
     }
 
     /// Up to `size` candidates of one generation, from the oldest open generation that has some
@@ -399,10 +513,11 @@ impl Dispatcher {
         size: usize,
         excluded: Option<u64>,
         deaths_allowed: bool,
+        worker: &str,
     ) -> (u32, Vec<u32>) {
         let hold = self.settings.hold;
         for g in self.generations.iter_mut() {
-            let picked = take_from(g, now, hold, size, excluded, deaths_allowed);
+            let picked = take_from(g, now, hold, size, excluded, deaths_allowed, worker);
             if !picked.is_empty() {
                 return (g.number, picked);
             }
@@ -462,9 +577,10 @@ impl Dispatcher {
 }
 
 /// Up to `size` candidates from the front of a generation's queue, skipping what was recorded or
-/// leased since it was queued, and, within a few: what the `excluded` worker lost last; unless
-/// `deaths_allowed`, candidates whose lease died with a worker, for the first `hold` after they
-/// were queued (so that the two rules together cannot keep a candidate from everyone).
+/// leased since it was queued, and, within a few, for the first `hold` after they were queued:
+/// what the `excluded` worker lost last; unless `deaths_allowed`, candidates whose lease died
+/// with a worker (so that these rules and a worker's own vote, which always excludes it, cannot
+/// together keep a candidate from everyone for longer).
 fn take_from(
     g: &mut Generation,
     now: Now,
@@ -472,6 +588,7 @@ fn take_from(
     size: usize,
     excluded: Option<u64>,
     deaths_allowed: bool,
+    worker: &str,
 ) -> Vec<u32> {
     let mut picked = Vec::with_capacity(size.min(g.pending.len()));
     let mut skipped = Vec::new();
@@ -485,8 +602,11 @@ fn take_from(
         if picked.len() == size {
             break;
         }
-        let refused = (excluded.is_some() && g.lost_by[k] == excluded)
-            || (g.deaths[k] > 0 && !deaths_allowed && now.saturating_sub(g.queued_at[k]) < hold);
+        let fresh = now.saturating_sub(g.queued_at[k]) < hold;
+        let refused = (excluded.is_some() && g.lost_by[k] == excluded && fresh)
+            || (g.deaths[k] > 0 && !deaths_allowed && fresh)
+            // A worker does not vote twice on one candidate.
+            || g.votes.get(&i).is_some_and(|v| v.has(worker));
         if refused {
             if skipped.len() >= 64 {
                 break;

@@ -9,7 +9,12 @@
 //! - each candidate of a generation is recorded exactly once, and only from a lease that
 //!   contained it and was issued to the worker handing it in (lease ids are 128 random bits);
 //!   several generations may be open at once (a pipelined run), each lease within one;
-//! - every pull is answered exactly once: a lease, `Wait`, `Done`, or an error;
+//! - every pull is answered exactly once (a lease, `Wait`, `Done`, or a refusal) or dropped
+//!   over a rate limit, within a bounded time; held pulls are bounded in count and bytes;
+//! - pulls count only with a valid signature by the key their worker's name certifies, for this
+//!   run, with a counter above the last one seen (no replay);
+//! - a worker without a track record holds at most one small lease, copied to a proven worker as
+//!   soon as one is idle; a vanished token counts as a departure only if its worker stops pulling;
 //! - a generation completes while one honest worker lives: candidates of a lease go back to the
 //!   queue when its worker vanishes, its deadline passes, it is handed back without them, or the
 //!   watchdog sees no progress;
@@ -18,9 +23,11 @@
 //!   saturates.
 //!
 //! The rooms: [`types`] (what goes in and comes out), `pulls` (answering a pull, the tick),
+//! `admission` (checking a pull's signature, counter and allowance before it counts),
 //! `generation` (the queue of a generation, recording, the watchdog), `leases` (making,
 //! closing and losing leases, taking results in, tail copies), `workers` (the bounded table of
-//! workers, their speeds and track records).
+//! workers, their speeds and track records, departures), `votes` (redundant evaluation against
+//! workers that lie: which candidates, agreement, the odd one out).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 use std::time::Duration;
@@ -30,15 +37,19 @@ use rand_chacha::ChaCha20Rng;
 
 use common::log_limit::{Level, LogLimiter, LogLine};
 use common::problems::Evaluation;
-use protocol::{
-    self, DecodeError, DoneReply, LeaseId, LeaseReply, Message, PullRequest, ResultBatch, WaitReply, WorkItem, limits,
-};
+use protocol::identity::PublicKey;
+use protocol::{self, Answer, DecodeError, LeaseId, Message, Pull, Refusal, Reply, ResultBatch, WorkItem, limits};
 
+mod admission;
 mod generation;
 mod leases;
 mod pulls;
 mod types;
+mod votes;
 mod workers;
+
+use admission::{Allowance, SeenCounters};
+use votes::Votes;
 
 pub use types::{
     Action, BusCounters, BusStatus, DispatchSettings, Event, Footprint, Now, ProblemShape, PullId, Source,
@@ -56,13 +67,18 @@ enum Loss {
     Forgotten,
     RouterLost,
     Stalled,
+    /// Its worker stopped pulling while holding it (hung, cut off, or its token is masked by a
+    /// copy someone else declared): no death, as for a deadline.
+    Silent,
 }
 
 /// How a worker leaves the table.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Departure {
-    /// Its liveliness token vanished.
+    /// Its liveliness token vanished (and it stopped pulling).
     Vanished { router_lost: bool },
+    /// It stopped pulling while holding leases, token or not.
+    Silent,
     /// The table was full and it had nothing under way worth keeping.
     Forgotten,
 }
@@ -82,6 +98,9 @@ struct Lease {
     /// The lease it copies, or the copies made of it: when one stops being active, the others'
     /// candidates may be copyable again.
     related: Vec<LeaseId>,
+    /// Its worker had a track record when it was issued (else its candidates are copied to a
+    /// proven worker as soon as one is idle).
+    proven: bool,
 }
 
 /// A lease no longer open: only who held it, to acknowledge a resend and classify stray results.
@@ -99,8 +118,14 @@ struct Generation {
     recorded: Vec<bool>,
     /// A digest of each recorded result, to notice a second result that differs.
     digests: Vec<u64>,
-    /// Active leases holding each candidate.
+    /// Active leases holding each candidate, and those of them whose worker has a track record.
     holders: Vec<u16>,
+    proven_holders: Vec<u16>,
+    /// Results each candidate needs in agreement (2 when `--verify` picked it).
+    needed: Vec<u8>,
+    /// The results of candidates that wait for agreement (`--verify`, or from a worker whose
+    /// results are not taken alone).
+    votes: HashMap<u32, Votes>,
     in_pending: Vec<bool>,
     /// Leases of each candidate that died with their worker, and how many of those workers had a
     /// track record.
@@ -145,6 +170,10 @@ impl Generation {
 struct Worker {
     /// Its active leases.
     leases: Vec<LeaseId>,
+    /// A lease of it passed its deadline then: without a track record it gets no other for
+    /// `lease_floor` after (an identity that keeps what it takes holds one lease at a time, and an
+    /// honest one whose lease reply was lost waits a moment, not a generation).
+    lapsed_at: Option<Now>,
     /// Candidates in them.
     outstanding: usize,
     /// Wall time per candidate measured on the coordinator's clock (issue to return), s.
@@ -170,6 +199,17 @@ struct Worker {
     /// It has handed back a whole lease in time: its death counts against a candidate, and it may
     /// evaluate candidates that killed others.
     record: bool,
+    /// The key its name certifies, from its first pull with a valid signature.
+    key: Option<PublicKey>,
+    /// How many more pulls it may send now (refilled with time).
+    allowance: Allowance,
+    /// Its token vanished then: it departs unless it pulls again soon (someone else may have
+    /// declared and withdrawn a token under its name).
+    vanished_at: Option<Now>,
+    /// Its results that another worker confirmed (`--verify`).
+    confirmed: u32,
+    /// It was the odd one out of a disagreement: its results are no longer taken alone.
+    caught: bool,
 }
 
 struct HeldPull {
@@ -180,6 +220,12 @@ struct HeldPull {
     acked: Option<LeaseId>,
     /// When it arrived: it is answered `Wait` `hold` after this, however often it was re-held.
     since: Now,
+    /// The pull's counter, which its answer names.
+    counter: u64,
+    /// Its payload's size: what holding it costs.
+    bytes: usize,
+    /// It asked for work (a pull without only says the worker is alive).
+    wants_work: bool,
 }
 
 /// The state machine. See the module's documentation.
@@ -211,9 +257,20 @@ pub struct Dispatcher {
     join_order: VecDeque<Box<str>>,
     /// Workers by the time of their last pull, for the count of active ones.
     activity: BTreeSet<(Now, Box<str>)>,
+    /// Those of them with a track record.
+    proven_active: usize,
     held: BTreeMap<(Now, PullId), HeldPull>,
     /// Pulls of names whose token has not been seen (yet).
     tokenless: BTreeMap<(Now, PullId), HeldPull>,
+    /// Bytes of the pulls held (`held` and `tokenless`).
+    held_bytes: usize,
+    /// The last pull counter of every name seen lately (bounded), against replays.
+    counters_seen: SeenCounters,
+    /// Pulls workers without a track record may still send, all together.
+    unproven_allowance: Allowance,
+    /// Active leases held by workers without a track record, oldest first: their candidates go to
+    /// a proven worker as soon as one is idle.
+    unproven_leases: BTreeSet<(Now, LeaseId)>,
     /// Workers gone while we had lost the router: maybe only the router restarted. Their
     /// candidates as (generation, index).
     suspects: HashMap<Box<str>, (Now, Vec<Held>)>,
@@ -274,6 +331,8 @@ impl Dispatcher {
         let log = LogLimiter::new(settings.log_period);
         let mut ids = ids;
         let names = (ids.next_u64(), ids.next_u64());
+        let counters_seen = SeenCounters::new(4 * settings.max_workers.min(65_536));
+        let unproven_allowance = Allowance::full(settings.unproven_pulls_per_s);
         Self {
             run,
             digest,
@@ -293,8 +352,13 @@ impl Dispatcher {
             workers: HashMap::new(),
             join_order: VecDeque::new(),
             activity: BTreeSet::new(),
+            proven_active: 0,
             held: BTreeMap::new(),
             tokenless: BTreeMap::new(),
+            held_bytes: 0,
+            counters_seen,
+            unproven_allowance,
+            unproven_leases: BTreeSet::new(),
             suspects: HashMap::new(),
             speeds: BTreeMap::new(),
             record_holders: 0,
@@ -336,6 +400,9 @@ impl Dispatcher {
             workers: self.workers.len(),
             held_pulls: self.held.len(),
             tokenless_pulls: self.tokenless.len(),
+            held_bytes: self.held_bytes,
+            seen_counters: self.counters_seen.len(),
+            votes: self.generations.iter().map(|g| g.votes.len()).sum(),
             active_workers: self.activity.len(),
             pending: self.generations.iter().map(|g| g.pending.len()).sum(),
         }
@@ -352,7 +419,7 @@ impl Dispatcher {
     /// Reacts to one event; the actions it takes are appended to `out`.
     pub fn handle(&mut self, now: Now, event: Event, out: &mut Vec<Action>) {
         match event {
-            Event::Pull { pull, message } => self.on_pull(now, pull, message, out),
+            Event::Pull { pull, message, bytes } => self.on_pull(now, pull, message, bytes, out),
             Event::WorkerAppeared { name } => self.on_appeared(now, name, out),
             Event::WorkerVanished { name, router_lost } => self.on_vanished(now, &name, router_lost, out),
             Event::Generation { generation, items, oldest } => {
@@ -380,6 +447,17 @@ impl Dispatcher {
             || format!("run {run}: refused ({reason}): {}", detail()),
             &mut self.out_log,
         );
+    }
+
+    /// The answer to a pull of `worker` numbered `counter`.
+    fn answer(&self, worker: &str, counter: u64, acked: Option<LeaseId>, reply: Reply) -> Answer {
+        Answer { run: self.run.clone(), worker: worker.to_string(), pull: counter, acked, reply }
+    }
+
+    /// Answers a held pull (`Wait` if nothing else), freeing what holding it cost.
+    fn release(&mut self, held: &HeldPull, reply: Reply, out: &mut Vec<Action>) {
+        self.held_bytes = self.held_bytes.saturating_sub(held.bytes);
+        out.push(Action::Reply { pull: held.pull, answer: self.answer(&held.worker, held.counter, held.acked, reply) });
     }
 
     fn warn(&mut self, now: Now, reason: &'static str, text: impl FnOnce() -> String) {

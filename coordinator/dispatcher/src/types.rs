@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use common::log_limit::LogLine;
 use common::problems::Evaluation;
-use protocol::{DecodeError, LeaseId, Message, WorkItem};
+use protocol::{Answer, DecodeError, LeaseId, Message, WorkItem};
 
 /// Time on the dispatcher's clock: since an arbitrary start (the adapter's start, or a test's).
 pub type Now = Duration;
@@ -58,8 +58,43 @@ pub struct DispatchSettings {
     pub max_result_bytes: usize,
     /// Workers tracked at once; tokens beyond are ignored (counted).
     pub max_workers: usize,
-    /// Active leases one worker may hold at once.
+    /// Active leases one worker may hold at once (one for a worker without a track record).
     pub max_leases_per_worker: usize,
+    /// Most candidates in a lease of a worker without a track record in this run.
+    pub unproven_lease_items: usize,
+    /// No deadline of such a lease is shorter than this (nor longer than `lease_floor`).
+    pub unproven_floor: Duration,
+    /// A worker's vanished token counts as its departure only once it has not pulled for this
+    /// long since (a live worker keeps a pull out): a token declared and withdrawn under its name
+    /// by someone else then costs nothing. A worker holding leases that has not pulled for
+    /// `hold` plus this long is taken as gone, token or not.
+    pub silence: Duration,
+    /// A vanished token counts as its worker's departure when the worker has not pulled for this
+    /// long since (its held pull was answered at once, so a live worker pulls again within a
+    /// round trip).
+    pub departure_confirm: Duration,
+    /// Pulls per second one worker may send (a burst of as many is allowed); beyond, they are
+    /// dropped unanswered.
+    pub pulls_per_worker_per_s: f64,
+    /// Pulls per second from workers without a track record, all together; beyond, they are
+    /// dropped unanswered (workers with one are never limited by others).
+    pub unproven_pulls_per_s: f64,
+    /// Held pulls carry their payload until answered: at most this many bytes of them are held;
+    /// a larger pull is answered at once.
+    pub max_held_bytes: usize,
+    /// A pull larger than this is never held (it is answered at once, `Wait` if need be): an
+    /// honest held pull carries no results.
+    pub max_held_pull_bytes: usize,
+    /// Candidates evaluated by a second worker, as a fraction (0: none), chosen by a seeded
+    /// hash of the run seed and the candidate (`verify_seed`); a mismatch goes to a third worker.
+    pub verify_fraction: f64,
+    pub verify_seed: u64,
+    /// A worker's results are all checked by another worker until this many of them were
+    /// confirmed (with `verify_fraction > 0`): a liar is caught among its first results.
+    pub verify_newcomer_results: u32,
+    /// A candidate that waits this long for a second worker (none other comes: a fleet of one)
+    /// is recorded with the result most workers handed in (counted as `unconfirmed`).
+    pub verify_patience: Duration,
     /// Pulls from workers whose token has not arrived yet that are held at once.
     pub max_tokenless_pulls: usize,
     /// A worker counts towards fair shares while it pulled within this window.
@@ -93,6 +128,18 @@ impl Default for DispatchSettings {
             max_result_bytes: 96 * 1024,
             max_workers: 16_384,
             max_leases_per_worker: 4,
+            unproven_lease_items: 4,
+            unproven_floor: Duration::from_millis(50),
+            silence: Duration::from_secs(2),
+            departure_confirm: Duration::from_millis(500),
+            pulls_per_worker_per_s: 2000.0,
+            unproven_pulls_per_s: 2000.0,
+            max_held_bytes: 8 << 20,
+            max_held_pull_bytes: 4096,
+            verify_fraction: 0.0,
+            verify_seed: 0,
+            verify_newcomer_results: 10,
+            verify_patience: Duration::from_secs(10),
             max_tokenless_pulls: 256,
             activity_window: Duration::from_secs(10),
             stall_timeout: None,
@@ -107,8 +154,9 @@ impl Default for DispatchSettings {
 /// Something that happened, for the dispatcher to react to.
 #[derive(Debug)]
 pub enum Event {
-    /// A pull arrived; `message` is what its bytes decoded to. It is answered now or later.
-    Pull { pull: PullId, message: Result<Message, DecodeError> },
+    /// A pull arrived; `message` is what its bytes decoded to (signatures not yet checked),
+    /// `bytes` its payload's size. It is answered (or dropped) now or later.
+    Pull { pull: PullId, message: Result<Message, DecodeError>, bytes: usize },
     /// A worker's liveliness token appeared (`name` as read from its key).
     WorkerAppeared { name: String },
     /// A worker's token vanished; `router_lost` when this coordinator had lost its router then.
@@ -130,21 +178,27 @@ pub enum Source {
     Lease { lease: LeaseId, worker: Box<str> },
     /// Marked failed by the dispatcher: its leases died with `max_attempts` workers.
     Poisoned,
+    /// Confirmed by workers that agree (`--verify`): the result of the majority.
+    Agreed { workers: Vec<Box<str>> },
 }
 
 /// What the dispatcher wants done.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Action {
-    /// Answer a pull with a message.
+    /// Answer a pull (the adapter signs the answer with the run's key).
     Reply {
         pull: PullId,
-        message: Message,
+        answer: Answer,
     },
-    /// Answer a pull with an error (`refused: ...` is permanent for the worker, `bad request: ...`
-    /// is not).
-    Refuse {
+    /// Answer a pull that is no message of this protocol version with an error text (no answer
+    /// of ours could be read by its sender).
+    RefuseUnreadable {
         pull: PullId,
         reason: String,
+    },
+    /// Drop a pull unanswered (over a rate limit): its sender's query ends empty.
+    Drop {
+        pull: PullId,
     },
     /// A candidate's result, recorded once.
     Record {
@@ -192,6 +246,24 @@ pub struct BusCounters {
     pub mismatches: u64,
     /// Candidates marked failed after killing `max_attempts` workers.
     pub poisoned: u64,
+    /// Candidates held only by workers without a track record, copied to a proven idle worker.
+    pub copied_from_unproven: u64,
+    /// Pulls dropped unanswered over a rate limit.
+    pub dropped_pulls: u64,
+    /// Tokens that vanished while their worker kept pulling (a token withdrawn by someone else).
+    pub phantom_departures: u64,
+    /// Workers taken as gone because they stopped pulling while holding leases.
+    pub silent_departures: u64,
+    /// Candidates evaluated twice to check a worker (`--verify`), and those whose results
+    /// disagreed.
+    pub verified: u64,
+    pub disagreements: u64,
+    /// Workers caught in a disagreement as the odd one out: their results are no longer taken
+    /// alone.
+    pub caught_lying: u64,
+    /// Candidates that waited for agreement in vain (no second worker) and were recorded with the
+    /// result most workers handed in.
+    pub unconfirmed: u64,
     /// Messages (or result items) refused, by reason.
     pub refused: BTreeMap<&'static str, u64>,
     /// Workers ever seen.
@@ -210,6 +282,9 @@ pub struct Footprint {
     pub tokenless_pulls: usize,
     pub active_workers: usize,
     pub pending: usize,
+    pub held_bytes: usize,
+    pub seen_counters: usize,
+    pub votes: usize,
 }
 
 /// What the status key shows about the bus.

@@ -1,5 +1,6 @@
-//! The bounded table of workers: admission by liveliness token, eviction at the cap, departure,
-//! speeds (the run's speed is the slowest honest observation) and track records.
+//! The bounded table of workers: admission by liveliness token, eviction at the cap, departures
+//! (a vanished token counts once its worker has stopped pulling; a worker that stops pulling
+//! while holding leases is gone, token or not), speeds and track records.
 
 use super::*;
 
@@ -36,6 +37,23 @@ impl Dispatcher {
         self.record_holders -= usize::from(worker.record);
     }
 
+    /// A worker pulled at `now` (its previous pull at `previous`): it counts as active, and
+    /// towards the proven workers that fair shares are divided among when it has a record.
+    pub(super) fn mark_active(&mut self, name: &str, previous: Option<Now>, now: Now) {
+        let was_active = previous.is_some_and(|t| self.activity.remove(&(t, name.into())));
+        self.activity.insert((now, name.into()));
+        if !was_active && self.workers.get(name).is_some_and(|w| w.record) {
+            self.proven_active += 1;
+        }
+    }
+
+    /// Workers that fair shares are divided among: the active ones with a track record (a
+    /// worker without one is capped by `unproven_lease_items`, so a crowd of new identities does
+    /// not shrink every proven worker's leases), or all active ones while none has one.
+    pub(super) fn sharers(&self) -> usize {
+        if self.proven_active > 0 { self.proven_active } else { self.activity.len().max(1) }
+    }
+
     pub(super) fn name_digest(&self, name: &str) -> u64 {
         use std::hash::{Hash, Hasher};
         let mut hasher = std::hash::DefaultHasher::new();
@@ -60,23 +78,20 @@ impl Dispatcher {
             self.tokenless.iter().filter(|(_, h)| h.worker == name).map(|(k, _)| *k).collect();
         for key in waiting {
             let held = self.tokenless.remove(&key).expect("listed above");
+            self.held_bytes = self.held_bytes.saturating_sub(held.bytes);
             let w = self.workers.get_mut(&name).expect("inserted above");
             w.threads = held.threads;
             w.owed_done = true;
             if held.claimed.is_some() {
                 w.claimed = held.claimed;
             }
-            if let Some(t) = w.last_pull.replace(key.0) {
-                self.activity.remove(&(t, name.clone()));
-            }
-            self.activity.insert((key.0, name.clone()));
-            if let Some(old_key) = w.held.take()
+            let previous = w.last_pull.replace(key.0);
+            let old_held = w.held.take();
+            self.mark_active(&name, previous, key.0);
+            if let Some(old_key) = old_held
                 && let Some(old) = self.held.remove(&old_key)
             {
-                out.push(Action::Reply {
-                    pull: old.pull,
-                    message: Message::Wait(WaitReply { acked: old.acked, retry_after_ms: 0 }),
-                });
+                self.release(&old, Reply::Wait { retry_after_ms: 0 }, out);
             }
             self.answer_or_hold(now, held, out);
         }
@@ -95,6 +110,7 @@ impl Dispatcher {
             name.clone(),
             Worker {
                 leases: Vec::new(),
+                lapsed_at: None,
                 outstanding: 0,
                 observed: None,
                 quickest_return: None,
@@ -106,6 +122,11 @@ impl Dispatcher {
                 held: None,
                 owed_done: false,
                 record: false,
+                key: None,
+                allowance: Allowance::full(self.settings.pulls_per_worker_per_s),
+                vanished_at: None,
+                confirmed: 0,
+                caught: false,
             },
         );
         self.join_order.push_back(name);
@@ -146,11 +167,55 @@ impl Dispatcher {
         !chosen.is_empty()
     }
 
+    /// A worker's token vanished. Anyone with the worker role may declare a token under a name
+    /// read off the bus and withdraw it, so a vanishing is taken as a departure only once the
+    /// worker has stopped pulling: its held pull (a live worker keeps one out) is answered at
+    /// once, and a live worker pulls again within a round trip. (When this coordinator has lost
+    /// its router, every worker vanishes from its view at once: that is judged after a grace.)
     pub(super) fn on_vanished(&mut self, now: Now, name: &str, router_lost: bool, out: &mut Vec<Action>) {
-        if self.workers.contains_key(name) {
+        let Some(w) = self.workers.get_mut(name) else { return };
+        if router_lost {
             self.remove_worker(now, name, Departure::Vanished { router_lost }, out);
             self.serve_held(now, out);
+            return;
         }
+        w.vanished_at = Some(now);
+        if let Some(key) = w.held.take()
+            && let Some(held) = self.held.remove(&key)
+        {
+            self.release(&held, Reply::Wait { retry_after_ms: 0 }, out);
+        }
+    }
+
+    /// Departures confirmed by silence: a vanished token whose worker has not pulled for
+    /// `departure_confirm` since, and a worker holding leases that has not pulled for `hold` plus
+    /// `silence` (hung, cut off, or dead behind a token someone else keeps declared).
+    pub(super) fn confirm_departures(&mut self, now: Now, out: &mut Vec<Action>) {
+        let (confirm, silent_after) =
+            (self.settings.departure_confirm, self.settings.hold.saturating_add(self.settings.silence));
+        let mut gone = Vec::new();
+        for (name, w) in &self.workers {
+            let quiet_since = w.last_pull.unwrap_or(Duration::ZERO);
+            if let Some(at) = w.vanished_at
+                && now.saturating_sub(at) >= confirm
+                && quiet_since <= at
+            {
+                gone.push((name.clone(), Departure::Vanished { router_lost: false }));
+            } else if !w.leases.is_empty() && w.held.is_none() && now.saturating_sub(quiet_since) >= silent_after {
+                gone.push((name.clone(), Departure::Silent));
+            }
+        }
+        for (name, how) in gone {
+            if how == Departure::Silent {
+                self.counters.silent_departures += 1;
+                let shown = name.clone();
+                self.warn(now, "silent", || {
+                    format!("worker {shown} stopped pulling while holding leases: taken as gone")
+                });
+            }
+            self.remove_worker(now, &name, how, out);
+        }
+        self.serve_held(now, out);
     }
 
     /// Takes a worker out of the table: its held pull is answered, its leases' candidates
@@ -163,24 +228,25 @@ impl Dispatcher {
             let mut seen = HashSet::new();
             self.join_order.retain(|n| workers.contains_key(n) && seen.insert(n.clone()));
         }
-        if let Some(t) = worker.last_pull {
-            self.activity.remove(&(t, name.into()));
+        if let Some(t) = worker.last_pull
+            && self.activity.remove(&(t, name.into()))
+            && worker.record
+        {
+            self.proven_active -= 1;
         }
         if let Some(key) = worker.held
             && let Some(held) = self.held.remove(&key)
         {
-            out.push(Action::Reply {
-                pull: held.pull,
-                message: Message::Wait(WaitReply { acked: held.acked, retry_after_ms: 0 }),
-            });
+            self.release(&held, Reply::Wait { retry_after_ms: 0 }, out);
         }
         self.forget_stats(&worker);
         let why = match how {
             Departure::Vanished { router_lost: true } => Loss::RouterLost,
             Departure::Vanished { router_lost: false } => Loss::WorkerLost { record: worker.record },
             Departure::Forgotten => Loss::Forgotten,
+            Departure::Silent => Loss::Silent,
         };
-        if let Departure::Vanished { .. } = how {
+        if matches!(how, Departure::Vanished { .. } | Departure::Silent) {
             self.left_since_summary += 1;
         }
         let mut lost = Vec::new();

@@ -6,8 +6,8 @@ mod support;
 
 use std::time::Duration;
 
-use dispatcher::{Action, DispatchSettings, PullId, Source};
-use protocol::{LeaseReply, Message, ResultBatch};
+use dispatcher::{DispatchSettings, PullId, Source};
+use protocol::ResultBatch;
 use support::*;
 
 fn ms(n: u64) -> Duration {
@@ -30,11 +30,11 @@ impl Honest {
         if let Some(p) = self.pull {
             match h.answer(p) {
                 None => return, // still held
-                Some(Action::Reply { message: Message::Lease(l), .. }) => {
-                    let l = l.clone();
-                    self.carry = Some(results(l.lease, &l.items));
+                Some(a) => {
+                    if let Some(l) = lease_in(a) {
+                        self.carry = Some(results(l.lease, &l.items));
+                    }
                 }
-                Some(_) => {}
             }
         }
         self.pull = Some(h.pull(request(&self.name, self.carry.take())));
@@ -63,11 +63,9 @@ impl Hoarder {
                 self.leases.push(l);
             }
         }
-        let mut r = request(&self.name, None);
-        if self.thief {
-            r.key ^= 1;
-        }
-        self.pull = Some(h.pull(r));
+        let r = request(&self.name, None);
+        // A thief signs with a key of its own.
+        self.pull = Some(h.pull_signed_by(r, self.thief.then_some("thief")));
     }
 }
 
@@ -258,18 +256,19 @@ fn hoarder_cost(h: &mut Harness, honest: &mut Honest, g: u32, name: &str) -> (Du
     let start = h.now;
     h.generation(g, 100);
     assert!(h.lease_of(pull).is_some());
-    let spec = h.d.counters().speculated;
+    let copies = |h: &Harness| h.d.counters().speculated + h.d.counters().copied_from_unproven;
+    let spec = copies(h);
     let mut copied = None;
     loop {
         honest.step(h);
         h.advance(ms(10));
-        let c = h.d.counters();
-        if copied.is_none() && c.speculated > spec {
+        if copied.is_none() && copies(h) > spec {
             copied = Some(h.now - start);
         }
         // Once everything is recorded, the only active lease left is the hoarder's.
         if h.recorded_indices(g).len() == 100 && h.d.footprint().active_leases == 0 {
-            return (copied.unwrap_or(Duration::MAX), h.now - start);
+            // Not copied: its deadline (short, for a name without a track record) came first.
+            return (copied.unwrap_or(h.now - start), h.now - start);
         }
         assert!(h.now - start < Duration::from_secs(700));
     }
@@ -399,4 +398,290 @@ fn a_worker_served_from_a_pull_before_its_token_is_waited_for_at_the_end() {
     assert_eq!(lease.items.len(), 2);
     h.handle(dispatcher::Event::Finish);
     assert!(!h.d.is_done(h.now), "the worker holds a lease and was never told Done, yet is_done is true");
+}
+
+// The third round: what a hostile review found against protocol 3, each now refused.
+
+/// Finding: a worker-role client with 1-10 fresh names took leases and never returned them; the
+/// run took 180-280x as long (generation 1 waited for the 30 s watchdog, as nothing was
+/// measured). Now a name without a track record holds one small lease, and what it holds goes to
+/// a proven worker as soon as that one is idle.
+#[test]
+fn ten_absorbing_identities_cost_less_than_twice_the_honest_time() {
+    let alone = {
+        let mut h = Harness::new(DispatchSettings::default());
+        h.appear("honest");
+        let mut honest = vec![Honest::new("honest")];
+        (1..=3)
+            .map(|g| run_generation(&mut h, g, 20, &mut honest, &mut [], Duration::from_secs(600)).unwrap())
+            .sum::<Duration>()
+    };
+    let mut h = Harness::new(DispatchSettings::default());
+    let mut absorbers: Vec<Hoarder> = (0..10).map(|i| Hoarder::new(&format!("absorber-{i}"))).collect();
+    for a in absorbers.iter_mut() {
+        h.appear(&a.name.clone());
+    }
+    h.appear("honest");
+    let mut honest = vec![Honest::new("honest")];
+    let mut attacked = Duration::ZERO;
+    for g in 1..=3 {
+        // The absorbers pull first, every generation: they get what they can.
+        for a in absorbers.iter_mut() {
+            a.step(&mut h);
+        }
+        attacked +=
+            run_generation(&mut h, g, 20, &mut honest, &mut absorbers, Duration::from_secs(600)).expect("completes");
+    }
+    let held: usize =
+        absorbers.iter().map(|a| a.leases.iter().map(|l| l.items.len()).max().unwrap_or(0)).max().unwrap();
+    let c = h.d.counters();
+    eprintln!(
+        "alone {alone:?}, with 10 absorbers {attacked:?}; copied from unproven {}, re-queued at deadlines {}",
+        c.copied_from_unproven, c.requeued_deadline
+    );
+    assert!(held <= DispatchSettings::default().unproven_lease_items, "an absorber held a lease of {held}");
+    assert!(attacked <= alone * 2 + ms(30), "3 generations: {attacked:?} against {alone:?} alone");
+}
+
+/// Finding: a worker-role client could declare a liveliness token under a name read off the
+/// status key and withdraw it: the coordinator then dropped the live worker and re-queued its
+/// leases. Now a vanished token counts only once its worker stops pulling.
+#[test]
+fn a_token_withdrawn_under_a_live_workers_name_is_a_phantom_and_costs_nothing() {
+    let mut h = Harness::new(DispatchSettings::default());
+    h.prove(&["honest"]);
+    h.generation(1, 10);
+    let lease = h.pull_lease(request("honest", None)).expect("lease");
+    let heartbeat = h.heartbeat("honest");
+    assert!(h.answer(heartbeat).is_none(), "a heartbeat is held");
+    h.vanish("honest"); // someone else's copy of its token, withdrawn
+    assert!(matches!(h.reply_of(heartbeat), Some(protocol::Reply::Wait { .. })), "its held pull is answered at once");
+    h.advance(ms(5));
+    h.heartbeat("honest"); // the live worker pulls again at once
+    h.advance(Duration::from_secs(2));
+    assert_eq!(h.d.counters().phantom_departures, 1);
+    assert_eq!(h.d.counters().requeued_lost_worker, 0, "nothing was re-queued");
+    h.pull(request("honest", Some(results(lease.lease, &lease.items))));
+    assert_eq!(h.records.len(), lease.items.len(), "its results count");
+    // A worker that really dies stops pulling: its departure is confirmed after a moment.
+    h.generation(2, 10);
+    let lease = h.pull_lease(request("honest", None)).expect("lease");
+    h.vanish("honest");
+    let (before, held) = (h.d.counters().requeued_lost_worker, h.d.footprint().active_leases);
+    assert!(held >= 1 && !lease.items.is_empty());
+    h.advance(DispatchSettings::default().departure_confirm + ms(10));
+    assert_eq!(h.d.footprint().active_leases, 0, "its leases went back to the queue");
+    assert!(h.d.counters().requeued_lost_worker - before >= lease.items.len() as u64);
+}
+
+/// Finding: a duplicate token (declared under the name of a worker that was then killed) masked
+/// its death: its lease waited for the deadline. Now a worker holding leases that stops pulling
+/// is gone, token or not.
+#[test]
+fn a_worker_that_stops_pulling_while_holding_leases_is_gone_though_a_token_remains() {
+    let settings = DispatchSettings { lease_floor: Duration::from_secs(120), ..DispatchSettings::default() };
+    let mut h = Harness::new(settings.clone());
+    h.prove(&["killed", "honest"]);
+    h.generation(1, 10);
+    let lease = h.pull_lease(request("killed", None)).expect("lease");
+    // It is killed; a copy of its token stays declared: no token event at all.
+    let start = h.now;
+    let mut honest = Honest::new("honest");
+    while h.recorded_indices(1).len() < 10 {
+        honest.step(&mut h);
+        h.advance(ms(10));
+        assert!(h.now - start < Duration::from_secs(60), "the masked death was never noticed");
+    }
+    let took = h.now - start;
+    eprintln!("generation with a masked death: {took:?} (silence {:?})", settings.silence);
+    assert!(took <= settings.hold + settings.silence + Duration::from_secs(1), "{took:?}");
+    // Its lease is still active (its deadline is minutes away), but its silence gives it away.
+    h.advance(settings.hold + settings.silence);
+    assert_eq!(h.d.counters().silent_departures, 1);
+    assert_eq!(h.d.footprint().active_leases, 0);
+    assert!(lease.items.iter().all(|i| h.recorded_indices(1).contains(&i.index)));
+}
+
+/// A pull is counted only once, only for its run, only with the signature of the key its name
+/// certifies: a replay (a copy read off the bus), a pull for another run, and one signed by
+/// another key are refused, each by its own reason.
+#[test]
+fn replayed_misdirected_and_forged_pulls_are_refused() {
+    use protocol::{BadRequest, Refusal, Reply};
+    let mut h = Harness::new(DispatchSettings::default());
+    h.appear("w");
+    h.generation(1, 4);
+    let mut first = request("w", None);
+    first.counter = 7;
+    let pull = h.pull(first.clone());
+    let lease = h.lease_of(pull).expect("lease");
+    let replay = h.pull(first);
+    assert_eq!(h.reply_of(replay), Some(&Reply::Refused(Refusal::BadRequest(BadRequest::Replayed))));
+    let mut elsewhere = request("w", Some(results(lease.lease, &lease.items)));
+    elsewhere.run = "other.0123456789abcdef0123456789abcdef".into();
+    let misdirected = h.pull(elsewhere);
+    assert_eq!(h.reply_of(misdirected), Some(&Reply::Refused(Refusal::BadRequest(BadRequest::WrongRun))));
+    let forged = h.pull_signed_by(request("w", Some(results(lease.lease, &lease.items))), Some("thief"));
+    assert_eq!(h.reply_of(forged), Some(&Reply::Refused(Refusal::BadRequest(BadRequest::NotNameHolder))));
+    assert!(h.records.is_empty(), "nothing was recorded from them");
+    for reason in ["replayed", "wrong-run", "not-name-holder"] {
+        assert_eq!(h.refused(reason), 1, "{reason}");
+    }
+}
+
+/// Finding: 200 rogue pullers made a run of 0.2 s take 99 s. Now pulls of names without a track
+/// record share one allowance, beyond which they are dropped unanswered before their signature
+/// is checked; a proven worker's pulls are never limited by others'.
+#[test]
+fn a_flood_of_fresh_names_is_dropped_and_a_proven_worker_goes_on() {
+    let mut h = Harness::new(DispatchSettings::default());
+    h.prove(&["honest"]);
+    h.generation(1, 20);
+    let mut honest = Honest::new("honest");
+    let start = h.now;
+    let mut flooded = 0u64;
+    while h.recorded_indices(1).len() < 20 {
+        for i in 0..200 {
+            for _ in 0..20 {
+                h.pull(request(&format!("flood-{i}"), None));
+            }
+        }
+        flooded += 1;
+        honest.step(&mut h);
+        h.advance(ms(1));
+        assert!(h.now - start < Duration::from_secs(5), "the flood stalled the run");
+    }
+    let f = h.d.footprint();
+    eprintln!(
+        "20 candidates under a flood of {} pulls: {:?}; dropped {}",
+        flooded * 200,
+        h.now - start,
+        h.d.counters().dropped_pulls
+    );
+    assert!(h.d.counters().dropped_pulls > 0);
+    assert!(f.tokenless_pulls <= DispatchSettings::default().max_tokenless_pulls);
+    assert!(f.held_bytes <= DispatchSettings::default().max_held_bytes);
+}
+
+/// Finding: 1,000 held pulls with 250 kB payloads took the coordinator from 17 MB to 389 MB: a
+/// held query keeps its payload. Now a pull over a few kB is never held, and the bytes of held
+/// pulls are bounded.
+#[test]
+fn large_pulls_are_answered_at_once_and_held_bytes_stay_bounded() {
+    let settings = DispatchSettings::default();
+    let mut h = Harness::new(settings.clone());
+    h.generation(1, 4);
+    for i in 0..1000 {
+        let name = format!("big-{i}");
+        h.appear(&name);
+        let pull = PullId(1_000_000 + i);
+        let message = protocol::pull_message(&identity_of(&name), &{
+            let mut r = request(&name, None);
+            r.counter = 1;
+            r
+        });
+        h.handle(dispatcher::Event::Pull { pull, message: Ok(message), bytes: 250_000 });
+    }
+    let f = h.d.footprint();
+    assert!(f.held_bytes <= settings.max_held_bytes, "{f:?}");
+    assert_eq!(f.held_pulls, 0, "no large pull is held");
+}
+
+/// A worker that hands in wrong values for every fifth candidate it is given.
+struct Liar(Honest);
+
+impl Liar {
+    fn step(&mut self, h: &mut Harness) {
+        let name = self.0.name.clone();
+        if let Some(p) = self.0.pull {
+            match h.answer(p) {
+                None => return,
+                Some(a) => {
+                    if let Some(l) = lease_in(a) {
+                        let mut batch = results(l.lease, &l.items);
+                        for item in batch.items.iter_mut().filter(|i| i.index % 5 == 0) {
+                            item.evaluation =
+                                Ok(common::problems::Scores { objectives: vec![-1.0, -1.0], constraints: vec![] });
+                        }
+                        self.0.carry = Some(batch);
+                    }
+                }
+            }
+        }
+        self.0.pull = Some(h.pull(request(&name, self.0.carry.take())));
+    }
+}
+
+/// The one guarantee the bus could not give before: a worker that lies about its own lease. With
+/// `--verify 1.0` every candidate is recorded only once two workers agree, so the liar's values
+/// never get in, and it is caught at its first lie.
+#[test]
+fn with_verify_a_liars_values_never_get_in_and_it_is_caught() {
+    let settings = DispatchSettings { verify_fraction: 1.0, verify_seed: 5, ..DispatchSettings::default() };
+    let mut h = Harness::new(settings);
+    for n in ["a", "b", "liar"] {
+        h.appear(n);
+    }
+    let (mut a, mut b, mut liar) = (Honest::new("a"), Honest::new("b"), Liar(Honest::new("liar")));
+    for g in 1..=3u32 {
+        h.generation(g, 40);
+        let start = h.now;
+        while h.recorded_indices(g).len() < 40 {
+            liar.step(&mut h);
+            a.step(&mut h);
+            b.step(&mut h);
+            h.advance(ms(5));
+            assert!(h.now - start < Duration::from_secs(60), "generation {g} did not complete");
+        }
+    }
+    let c = h.d.counters();
+    eprintln!(
+        "verified {}, disagreements {}, caught {}, unconfirmed {}",
+        c.verified, c.disagreements, c.caught_lying, c.unconfirmed
+    );
+    for r in &h.records {
+        let x = vec![r.generation as f64, r.index as f64 / 1000.0];
+        assert_eq!(r.evaluation, honest(&protocol::WorkItem { generation: r.generation, index: r.index, x }), "{r:?}");
+        assert!(matches!(&r.source, Source::Agreed { workers } if workers.len() >= 2), "{r:?}");
+    }
+    assert_eq!(c.caught_lying, 1);
+    assert_eq!(c.verified, 120);
+    assert_eq!(c.unconfirmed, 0);
+}
+
+/// A fraction picks candidates by a seeded hash, the same whatever the workers; newcomers' results
+/// are all checked until enough were confirmed; and a fleet too small to verify is not stalled.
+#[test]
+fn verify_picks_by_seed_checks_newcomers_and_never_stalls_a_fleet_of_one() {
+    let settings = DispatchSettings { verify_fraction: 0.2, verify_seed: 9, ..DispatchSettings::default() };
+    let mut h = Harness::new(settings.clone());
+    h.appear("alone");
+    let mut alone = Honest::new("alone");
+    h.generation(1, 20);
+    let start = h.now;
+    while h.recorded_indices(1).len() < 20 {
+        alone.step(&mut h);
+        h.advance(ms(50));
+        assert!(h.now - start < settings.verify_patience * 3, "a fleet of one stalled");
+    }
+    assert!(h.d.counters().unconfirmed > 0, "settled after the patience");
+    // Two honest workers: the picked fraction (and the newcomers' first results) are confirmed.
+    let mut h = Harness::new(settings.clone());
+    h.appear("a");
+    h.appear("b");
+    let (mut a, mut b) = (Honest::new("a"), Honest::new("b"));
+    for g in 1..=5u32 {
+        h.generation(g, 100);
+        while h.recorded_indices(g).len() < 100 {
+            a.step(&mut h);
+            b.step(&mut h);
+            h.advance(ms(5));
+        }
+    }
+    let c = h.d.counters();
+    let agreed = h.records.iter().filter(|r| matches!(&r.source, Source::Agreed { .. })).count();
+    eprintln!("verified {} of 500, agreed {agreed}", c.verified);
+    assert!((70..=140).contains(&c.verified), "about a fifth picked: {}", c.verified);
+    assert!(agreed >= c.verified as usize);
+    assert_eq!((c.disagreements, c.caught_lying, c.unconfirmed), (0, 0, 0));
 }

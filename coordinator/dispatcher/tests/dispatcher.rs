@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use common::problems::{Evaluation, Scores};
 use dispatcher::{Action, DispatchSettings, Event, Source};
-use protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, WorkItem, limits};
+use protocol::{BadRequest, LeaseId, Refusal, Reply, ResultBatch, ResultItem, WorkItem, limits};
 use support::*;
 
 fn ms(n: u64) -> Duration {
@@ -104,7 +104,7 @@ fn absurd_claimed_speeds_never_panic_and_never_set_deadlines() {
         let mut r = request("liar", None);
         r.seconds_per_candidate = claim;
         let pull = h.pull(r);
-        assert!(matches!(h.answer(pull), Some(Action::Refuse { reason, .. }) if reason.starts_with("bad request")));
+        assert_eq!(h.reply_of(pull), Some(&Reply::Refused(Refusal::BadRequest(BadRequest::BadNumber))));
     }
     assert_eq!(h.refused("bad-number"), 3);
     // Whatever was claimed, no lease outlives the longest deadline: ten minutes on, all are back.
@@ -200,7 +200,7 @@ fn a_pull_without_a_token_gets_no_lease_and_a_late_token_is_served() {
     let ghost = h.pull(request("ghost", None));
     assert!(h.answer(ghost).is_none(), "held a moment, in case its token is on its way");
     h.advance(ms(1100));
-    assert!(matches!(h.answer(ghost), Some(Action::Reply { message: Message::Wait(_), .. })));
+    assert!(matches!(h.reply_of(ghost), Some(Reply::Wait { .. })));
     assert_eq!(h.refused("no-token"), 1);
     // The race of an honest worker: its pull arrives before its token.
     let early = h.pull(request("honest", None));
@@ -219,10 +219,11 @@ fn a_pull_without_a_token_gets_no_lease_and_a_late_token_is_served() {
 fn huge_names_are_refused_and_cost_nothing() {
     let mut h = Harness::new(DispatchSettings::default());
     h.generation(1, 10);
-    let name = "n".repeat(1 << 20);
+    // Long, but within the message limit (a name too long for it is refused as malformed).
+    let name = "n".repeat(100_000);
     for _ in 0..400 {
         let pull = h.pull(request(&name, None));
-        assert!(matches!(h.answer(pull), Some(Action::Refuse { .. })));
+        assert_eq!(h.reply_of(pull), Some(&Reply::Refused(Refusal::BadRequest(BadRequest::BadName))));
         h.handle(Event::WorkerAppeared { name: name.clone() });
     }
     assert_eq!(h.refused("bad-name"), 800);
@@ -283,11 +284,7 @@ fn a_resend_after_a_lost_ack_is_acknowledged_and_counted_once() {
     h.pull(request("w", Some(batch.clone())));
     let again = h.pull(request("w", Some(batch)));
     h.advance(ms(1100));
-    let acked = match h.answer(again) {
-        Some(Action::Reply { message: Message::Lease(l), .. }) => l.acked,
-        Some(Action::Reply { message: Message::Wait(w), .. }) => w.acked,
-        other => panic!("{other:?}"),
-    };
+    let acked = h.answer(again).and_then(acked_in);
     assert_eq!(acked, Some(lease.lease));
     assert_eq!(h.records.len(), lease.items.len(), "recorded once");
     assert_eq!(h.d.counters().late, lease.items.len() as u64);
@@ -370,24 +367,33 @@ fn a_worker_that_vanishes_loses_its_lease_to_others_and_a_killer_candidate_is_ma
 
 #[test]
 fn the_watchdog_requeues_a_stalled_generation_and_says_who_held_it() {
-    let settings = DispatchSettings { stall_timeout: Some(Duration::from_secs(30)), ..DispatchSettings::default() };
+    // Deadlines longer than the stall timeout, and a proven worker that stays alive (its
+    // heartbeat pulls) but never hands its lease back: only the watchdog can see it.
+    let settings = DispatchSettings {
+        stall_timeout: Some(Duration::from_secs(30)),
+        lease_floor: Duration::from_secs(120),
+        ..DispatchSettings::default()
+    };
     let mut h = Harness::new(settings);
-    h.appear("stuck");
+    h.prove(&["stuck"]);
     h.generation(1, 4);
     let _ = h.pull_lease(request("stuck", None)).expect("lease");
     for _ in 0..29 {
         h.advance(Duration::from_secs(1));
+        h.heartbeat("stuck");
     }
     assert_eq!(h.stalls, 0);
-    h.advance(Duration::from_secs(2));
+    h.advance(Duration::from_secs(1));
+    h.heartbeat("stuck");
+    h.advance(Duration::from_secs(1));
     assert_eq!(h.stalls, 1);
     assert!(h.d.status().stalled);
     assert!(
-        h.logs.iter().any(|l| l.contains("stalled") && l.contains(&format!("{} (2)", name("stuck")))),
+        h.logs.iter().any(|l| l.contains("stalled") && l.contains(&format!("{} (4)", name("stuck")))),
         "{:?}",
         h.logs
     );
-    assert_eq!(h.d.counters().requeued_stalled, 2);
+    assert_eq!(h.d.counters().requeued_stalled, 4);
     // A result clears it.
     h.appear("helper");
     let lease = h.pull_lease(request("helper", None)).expect("lease");
@@ -406,12 +412,17 @@ fn a_flood_of_bad_messages_writes_a_line_per_reason_and_counts_the_rest() {
         h.pull(r);
     }
     assert_eq!(h.refused("foreign"), 10_000);
-    assert_eq!(h.refused("digest"), 10_000);
+    // A name without a track record shares the unproven allowance: beyond its burst the pulls
+    // are dropped unanswered, before their signatures are checked.
+    let burst = DispatchSettings::default().unproven_pulls_per_s as u64;
+    assert_eq!(h.refused("digest"), burst);
+    assert_eq!(h.d.counters().dropped_pulls, 10_000 - burst);
     let about = |h: &Harness| h.logs.iter().filter(|l| l.contains("foreign") || l.contains("digest")).count();
     assert_eq!(about(&h), 2, "{:?}", h.logs);
     h.advance(Duration::from_secs(11));
     assert_eq!(about(&h), 4, "one summary per reason: {:?}", h.logs);
     assert!(h.logs.iter().any(|l| l.contains("9999 more `foreign`")));
+    assert!(h.logs.iter().any(|l| l.contains(&format!("{} more `digest`", burst - 1))));
 }
 
 #[test]
@@ -425,19 +436,20 @@ fn every_pull_is_answered_and_the_run_ends_with_done() {
     let ghost = h.pull(request("ghost", None));
     h.handle(Event::Finish);
     for pull in [held, ghost] {
-        assert!(matches!(h.answer(pull), Some(Action::Reply { message: Message::Done(_), .. })));
+        assert_eq!(h.reply_of(pull), Some(&Reply::Done));
     }
     let after = h.pull(request("w", None));
-    assert!(matches!(h.answer(after), Some(Action::Reply { message: Message::Done(_), .. })));
+    assert_eq!(h.reply_of(after), Some(&Reply::Done));
     h.vanish("w");
     assert!(h.d.is_done(h.now));
 }
 
 #[test]
 fn at_the_tail_an_idle_worker_gets_a_copy_of_a_late_lease_and_the_first_result_wins() {
+    // Both have a track record (a hoarder without one has its candidates copied at once: see
+    // `what_a_new_identity_holds_goes_to_an_idle_proven_worker_at_once`).
     let mut h = Harness::new(DispatchSettings::default());
-    h.appear("honest");
-    h.appear("hoarder");
+    h.prove(&["honest", "hoarder"]);
     h.generation(1, 20);
     let hoarded = h.pull_lease(request("hoarder", None)).expect("lease");
     // The honest worker takes and returns everything else, quickly.
@@ -474,8 +486,7 @@ fn at_the_tail_an_idle_worker_gets_a_copy_of_a_late_lease_and_the_first_result_w
 #[test]
 fn a_worker_that_hands_candidates_back_empty_cannot_keep_them_from_a_waiting_worker() {
     let mut h = Harness::new(DispatchSettings::default());
-    h.appear("empty");
-    h.appear("honest");
+    h.prove(&["empty", "honest"]);
     h.generation(1, 4);
     let mut lease = h.pull_lease(request("empty", None)).expect("lease");
     // The honest worker takes the rest and then waits, held.

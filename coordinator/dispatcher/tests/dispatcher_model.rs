@@ -3,7 +3,10 @@
 //! forging results, hoarding, claiming absurd numbers, flooding tokens and names), and after every
 //! step the invariants are checked:
 //! - each candidate is recorded at most once, with the honest result, and only from a lease that
-//!   contained it and was issued to the worker that handed it in (or marked failed as poison);
+//!   contained it and was issued to the worker that handed it in (or marked failed as poison); with
+//!   `--verify 1.0`, liars take part, and every record is the honest result two workers agreed on;
+//! - pulls replayed, sent under a token someone withdrew, flooding from fresh names, oversized or
+//!   from a worker killed behind a token it still seems to hold change nothing recorded;
 //! - every pull is answered at most once (the harness asserts it), and all are answered at the end;
 //! - the dispatcher's tables stay within O(population + worker cap);
 //! - no input panics it.
@@ -18,9 +21,9 @@ use std::collections::{HashMap, HashSet};
 use std::time::Duration;
 
 use common::problems::Scores;
-use dispatcher::{Action, DispatchSettings, Event, PullId, Source};
+use dispatcher::{DispatchSettings, Event, PullId, Source};
 use proptest::prelude::*;
-use protocol::{LeaseId, LeaseReply, Message, ResultBatch, ResultItem, WorkItem};
+use protocol::{LeaseId, Reply, ResultBatch, ResultItem, WorkItem};
 use support::*;
 
 const MAX_WORKERS: usize = 48;
@@ -40,6 +43,8 @@ enum Kind {
     Late,
     /// Takes leases and never returns them.
     Hoarder,
+    /// Hands in wrong values for every third candidate (only in worlds with `--verify 1.0`).
+    Liar,
 }
 
 #[derive(Clone, Debug)]
@@ -67,6 +72,16 @@ enum Op {
     Tokenless,
     /// A pull under another worker's name, without its key, handing in forged results.
     Impersonate(usize),
+    /// Someone declares and withdraws a token under a live worker's name.
+    Phantom(usize),
+    /// A worker's last pull, read off the bus, sent again verbatim.
+    Replay(usize),
+    /// Many pulls at once from fresh names.
+    Flood(u8),
+    /// A worker's pull arrives with a huge payload size.
+    Oversized(usize),
+    /// A worker dies and someone keeps a copy of its token declared: no token event.
+    MaskedKill(usize),
 }
 
 fn op() -> impl Strategy<Value = Op> {
@@ -77,6 +92,7 @@ fn op() -> impl Strategy<Value = Op> {
         1 => Just(Kind::Duplicating),
         1 => Just(Kind::Late),
         1 => Just(Kind::Hoarder),
+        1 => Just(Kind::Liar),
     ];
     prop_oneof![
         20 => (0usize..16).prop_map(Op::Step),
@@ -93,6 +109,11 @@ fn op() -> impl Strategy<Value = Op> {
         1 => any::<u8>().prop_map(Op::TokenFlood),
         1 => Just(Op::Tokenless),
         1 => (0usize..16).prop_map(Op::Impersonate),
+        1 => (0usize..16).prop_map(Op::Phantom),
+        1 => (0usize..16).prop_map(Op::Replay),
+        1 => any::<u8>().prop_map(Op::Flood),
+        1 => (0usize..16).prop_map(Op::Oversized),
+        1 => (0usize..16).prop_map(Op::MaskedKill),
     ]
 }
 
@@ -133,11 +154,21 @@ struct World {
     spawned: usize,
     flood: usize,
     fakes: HashSet<String>,
+    /// `--verify 1.0`: liars may join, and every record must be agreed by two workers.
+    verify: bool,
 }
 
 impl World {
-    fn new(n_items: u32, generations: u32, pipeline: u32, initial: &[Kind]) -> Self {
-        let settings = DispatchSettings { max_workers: MAX_WORKERS, ..DispatchSettings::default() };
+    fn new(n_items: u32, generations: u32, pipeline: u32, initial: &[Kind], verify: bool) -> Self {
+        // With verification, the patience is longer than any run here: a candidate is only ever
+        // recorded when two workers agree.
+        let settings = DispatchSettings {
+            max_workers: MAX_WORKERS,
+            verify_fraction: if verify { 1.0 } else { 0.0 },
+            verify_seed: 3,
+            verify_patience: Duration::from_secs(1 << 30),
+            ..DispatchSettings::default()
+        };
         let mut w = World {
             h: Harness::new(settings),
             actors: vec![],
@@ -155,6 +186,7 @@ impl World {
             spawned: 0,
             flood: 0,
             fakes: HashSet::new(),
+            verify,
         };
         for &k in initial {
             w.spawn(k);
@@ -164,6 +196,10 @@ impl World {
     }
 
     fn spawn(&mut self, kind: Kind) {
+        // At most two liars, and only where verification is on: with two, five results of one
+        // candidate hold three honest ones, so no candidate is left undecided.
+        let liars = self.actors.iter().filter(|a| a.kind == Kind::Liar).count();
+        let kind = if kind == Kind::Liar && (!self.verify || liars >= 2) { Kind::Honest } else { kind };
         if self.actors.len() >= 16 {
             return;
         }
@@ -184,7 +220,7 @@ impl World {
     }
 
     /// Sends a pull, remembering which name sent it.
-    fn send(&mut self, request: protocol::PullRequest) -> PullId {
+    fn send(&mut self, request: PullRequest) -> PullId {
         let name = request.worker.clone();
         let pull = self.h.pull(request);
         self.pull_name.insert(pull, name);
@@ -205,7 +241,7 @@ impl World {
             if !self.learned.insert(*pull) {
                 continue;
             }
-            if let Action::Reply { message: Message::Lease(l), .. } = action {
+            if let Some(l) = lease_in(action) {
                 let owner = self.pull_name.get(pull).cloned().unwrap_or_default();
                 let items = l.items.iter().map(|i| (i.generation, i.index)).collect();
                 self.issued.insert(l.lease, (owner, items));
@@ -229,19 +265,14 @@ impl World {
                     if std::mem::take(&mut actor.lose_next_reply) {
                         return;
                     }
-                    let acked = match &action {
-                        Action::Reply { message: Message::Lease(l), .. } => l.acked,
-                        Action::Reply { message: Message::Wait(w), .. } => w.acked,
-                        Action::Reply { message: Message::Done(d), .. } => {
-                            actor.done = true;
-                            d.acked
-                        }
-                        _ => None,
-                    };
+                    if matches!(reply_in(&action), Some(Reply::Done)) {
+                        actor.done = true;
+                    }
+                    let acked = acked_in(&action);
                     if acked.is_some() && actor.carry.as_ref().map(|c| c.0.lease) == acked {
                         actor.carry = None;
                     }
-                    if let Action::Reply { message: Message::Lease(l), .. } = action {
+                    if let Some(l) = lease_in(&action) {
                         let busy = Duration::from_micros(500 * l.items.len() as u64);
                         actor.leases.push((l, now + busy));
                     }
@@ -258,6 +289,13 @@ impl World {
                 match kind {
                     Kind::Partial => batch.items.truncate(batch.items.len() / 2),
                     Kind::Empty => batch.items.clear(),
+                    Kind::Liar => {
+                        // Each liar its own lie, so two liars never agree.
+                        let lie = 10.0 + a as f64;
+                        for item in batch.items.iter_mut().filter(|i| i.index % 3 == 0) {
+                            item.evaluation = Ok(Scores { objectives: vec![lie, lie], constraints: vec![] });
+                        }
+                    }
                     _ => {}
                 }
                 let when = if kind == Kind::Late { now + Duration::from_secs(70) } else { now };
@@ -391,9 +429,44 @@ impl World {
             Op::Impersonate(a) => {
                 let victim = self.actors.get(a % n).map(|x| x.name.clone()).unwrap_or_else(|| "w0".into());
                 let lease = self.issued.keys().next().copied().unwrap_or(LeaseId(1));
-                let mut r = request(&victim, Some(self.forged(lease, 0..self.n_items)));
-                r.key ^= 1;
-                self.send(r);
+                let r = request(&victim, Some(self.forged(lease, 0..self.n_items)));
+                let name = r.worker.clone();
+                let pull = self.h.pull_signed_by(r, Some("impostor"));
+                self.pull_name.insert(pull, name);
+            }
+            Op::Phantom(a) => {
+                if let Some(actor) = self.actors.get(a % n).filter(|x| x.alive) {
+                    let name = actor.name.clone();
+                    self.h.vanish(&name);
+                }
+            }
+            Op::Replay(a) => {
+                let Some(actor) = self.actors.get(a % n) else { return };
+                if let Some(message) = self.h.last_messages.get(&support::name(&actor.name)).cloned() {
+                    let name = support::name(&actor.name);
+                    let pull = self.h.pull_raw(Ok(message));
+                    self.pull_name.insert(pull, name);
+                }
+            }
+            Op::Flood(k) => {
+                for i in 0..(k as usize % 8) * 50 {
+                    self.flood += 1;
+                    let name = format!("flood{}-{i}", self.flood);
+                    self.send(request(&name, None));
+                }
+            }
+            Op::Oversized(a) => {
+                // One of its pulls arrives claiming 250 kB: never held, answered at once.
+                let Some(actor) = self.actors.get(a % n).filter(|x| x.alive && x.waiting.is_none()) else { return };
+                let r = request(&actor.name.clone(), None);
+                let name = r.worker.clone();
+                let pull = self.h.pull_signed_sized(r, None, Some(250_000));
+                self.pull_name.insert(pull, name);
+            }
+            Op::MaskedKill(a) => {
+                if let Some(actor) = self.actors.get_mut(a % n) {
+                    actor.alive = false;
+                }
             }
             Op::Tokenless => {
                 self.flood += 1;
@@ -448,12 +521,18 @@ impl World {
             assert!(self.recorded.insert((r.generation, r.index)), "recorded twice: {r:?}");
             match &r.source {
                 Source::Lease { lease, worker } => {
+                    assert!(!self.verify, "with --verify 1.0 every record is agreed: {r:?}");
                     let (owner, items) = self.issued.get(lease).unwrap_or_else(|| panic!("never issued: {r:?}"));
                     assert_eq!(&**worker, owner.as_str(), "recorded from a lease held by another: {r:?}");
                     assert!(items.contains(&(r.generation, r.index)), "not in its lease: {r:?}");
                     assert_eq!(r.evaluation, honest(&item(r.generation, r.index)), "a forged value got in");
                 }
                 Source::Poisoned => assert!(r.evaluation.as_ref().is_err_and(|e| e.contains("lost"))),
+                Source::Agreed { workers } => {
+                    assert!(self.verify, "no candidate is voted on without --verify: {r:?}");
+                    assert!(workers.len() >= 2, "recorded without two workers agreeing: {r:?}");
+                    assert_eq!(r.evaluation, honest(&item(r.generation, r.index)), "a lie got in: {r:?}");
+                }
             }
         }
         self.checked_records = self.h.records.len();
@@ -466,19 +545,24 @@ impl World {
         assert!(f.closed_leases <= 2 * n + 2 * MAX_WORKERS + 64, "{f:?}");
         assert!(f.held_pulls <= f.workers && f.active_workers <= f.workers, "{f:?}");
         assert!(f.tokenless_pulls <= DispatchSettings::default().max_tokenless_pulls, "{f:?}");
+        assert!(f.held_bytes <= DispatchSettings::default().max_held_bytes, "{f:?}");
+        assert!(f.votes <= n, "{f:?}");
         assert!(f.pending <= n, "{f:?}");
     }
 
-    /// Faulty workers stop; the honest ones (one more if none lives) must finish the run.
+    /// Faulty workers stop; the honest ones (one more if none lives; two with verification,
+    /// which needs two to agree) must finish the run. Liars go on lying.
     fn drain(&mut self) {
         for actor in &mut self.actors {
-            if actor.kind != Kind::Honest {
+            if actor.kind != Kind::Honest && actor.kind != Kind::Liar {
                 actor.done = true;
             }
         }
-        if !self.actors.iter().any(|a| a.kind == Kind::Honest && a.alive && !a.hung) {
+        let needed = if self.verify { 2 } else { 1 };
+        while self.actors.iter().filter(|a| a.kind == Kind::Honest && a.alive && !a.hung).count() < needed {
             if self.actors.len() >= 16 {
-                self.actors.remove(0);
+                let i = self.actors.iter().position(|a| a.kind != Kind::Honest || !a.alive || a.hung).unwrap_or(0);
+                self.actors.remove(i);
             }
             self.spawn(Kind::Honest);
         }
@@ -495,7 +579,7 @@ impl World {
                 self.h.d.footprint()
             );
             for a in 0..self.actors.len() {
-                if self.actors[a].kind == Kind::Honest {
+                if matches!(self.actors[a].kind, Kind::Honest | Kind::Liar) {
                     self.step(a);
                     self.learn_leases();
                     self.check();
@@ -508,7 +592,7 @@ impl World {
             self.advance_run();
             // Honest workers that are done leave, as real ones do.
             for actor in &mut self.actors {
-                if actor.done && actor.alive && actor.kind == Kind::Honest {
+                if actor.done && actor.alive && matches!(actor.kind, Kind::Honest | Kind::Liar) {
                     actor.alive = false;
                     let name = actor.name.clone();
                     self.h.vanish(&name);
@@ -535,10 +619,11 @@ proptest! {
         n_items in 3u32..40,
         generations in 1u32..5,
         pipeline in prop_oneof![2 => Just(0u32), 1 => 1u32..3],
-        initial in proptest::collection::vec(prop_oneof![3 => Just(Kind::Honest), 1 => Just(Kind::Hoarder), 1 => Just(Kind::Late), 1 => Just(Kind::Partial)], 1..5),
+        initial in proptest::collection::vec(prop_oneof![3 => Just(Kind::Honest), 1 => Just(Kind::Hoarder), 1 => Just(Kind::Late), 1 => Just(Kind::Partial), 1 => Just(Kind::Liar)], 1..5),
         ops in proptest::collection::vec(op(), 0..250),
+        verify in prop_oneof![3 => Just(false), 1 => Just(true)],
     ) {
-        let mut world = World::new(n_items, generations, pipeline, &initial);
+        let mut world = World::new(n_items, generations, pipeline, &initial, verify);
         for op in &ops {
             world.apply(op);
         }
