@@ -8,6 +8,7 @@ use std::time::Duration;
 /// How serious a line is (the adapter maps it onto `tracing`'s levels).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Level {
+    Debug,
     Info,
     Warn,
 }

@@ -1,35 +1,42 @@
 //! The stateless worker: finds a run on the bus, builds its problem, pulls leases of candidates,
-//! evaluates them on all its threads and hands the results back with its next pull.
+//! evaluates them on all its threads and hands the results back with its next pulls.
 //!
 //! # Layout
+//! - [`serving`] (its own crate): every decision, as a pure state machine.
+//! - this module: the thin adapter that carries out the policy's actions on Zenoh and the
+//!   evaluation threads, and turns what comes back into its events; it sleeps until the policy's
+//!   next deadline or an event.
+//! - `bus`: the queries (runs announced, a signed pull and its verified answer, a token).
+//! - `probe`: runs looked at without joining them: metas verified and checked, the chosen one built.
 //! - [`session`]: how a process joins the bus, and the Zenoh configuration made from that
 //!   (shared with the coordinator).
 //! - [`logging`]: log output of both binaries.
-//! - [`serve`] (here): the worker loop, also run inside the coordinator in the in-process mode.
-//! - `runs`: finding a run to serve, and the bounded memory of runs to avoid.
-//! - `lease`: serving one run, lease after lease.
 //!
-//! A worker keeps no state a run depends on: the only thing it holds is the results of its
-//! current lease until the coordinator acknowledges them. It survives a coordinator that dies (it
-//! goes back to looking for a run) and a router that restarts (Zenoh reconnects; it resends).
+//! A worker keeps no state a run depends on: it holds the results of the leases it evaluated (up
+//! to `max_unacked` batches) and the leases at hand (up to `max_leases_at_hand`), until the
+//! coordinator acknowledges them. It survives a coordinator that dies (it goes back to looking for
+//! a run, its results kept in case it returns) and a router that restarts (Zenoh reconnects; it
+//! resends).
 
-mod lease;
+mod bus;
 pub mod logging;
-mod runs;
+mod probe;
 pub mod session;
 
 use std::future::Future;
 use std::pin::Pin;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
+use tokio::sync::mpsc;
 use tracing::{info, warn};
 
 use common::log_limit::{Level, LogLimiter};
-use protocol::{self, ResultBatch};
-
-use lease::{Me, RunEnd, serve_run};
-use runs::{RunError, RunMemory, find_run};
+use common::problems::Problem;
+use protocol::identity::{self, Identity};
+use protocol::keys;
+use serving::{Action, Event, Serving, ServingSettings, Stopped};
 
 /// How a worker serves.
 #[derive(Clone, Debug)]
@@ -47,6 +54,11 @@ pub struct WorkerOptions {
     /// Serve diagnostic problems that abort the evaluating process on chosen designs (for testing
     /// deployments; a run from the bus could otherwise make every worker abort).
     pub allow_aborting_problems: bool,
+    /// The most memory a run's problem may take to build, bytes: a run asking more is skipped
+    /// before anything is built.
+    pub memory_budget_bytes: f64,
+    /// The serving policy's durations and bounds.
+    pub serving: ServingSettings,
 }
 
 impl Default for WorkerOptions {
@@ -58,6 +70,8 @@ impl Default for WorkerOptions {
             pull_timeout: Duration::from_secs(10),
             name: None,
             allow_aborting_problems: false,
+            memory_budget_bytes: 128e6,
+            serving: ServingSettings::default(),
         }
     }
 }
@@ -81,31 +95,9 @@ pub struct Refused {
     pub reason: String,
 }
 
-/// Warnings about what others on the bus send, written once per kind per 10 s (the rest counted).
-struct Warnings {
-    limiter: LogLimiter,
-    lines: Vec<common::log_limit::LogLine>,
-    started: Instant,
-}
-
-impl Warnings {
-    fn new() -> Self {
-        Self { limiter: LogLimiter::new(Duration::from_secs(10)), lines: Vec::new(), started: Instant::now() }
-    }
-
-    fn warn(&mut self, run: &str, reason: &'static str, text: impl FnOnce() -> String) {
-        self.limiter.log(self.started.elapsed(), Level::Warn, reason, text, &mut self.lines);
-        for line in self.lines.drain(..) {
-            warn!(run = %run, "{}", line.text);
-        }
-    }
-}
-
-type Shutdown<'a> = Pin<&'a mut (dyn Future<Output = ()> + Send)>;
-
-/// A unique id for this worker incarnation (host or `--name`, and process), certifying a fresh
-/// random key that its pulls carry; and the key.
-fn worker_id(name: Option<&str>) -> (String, u128) {
+/// A fresh key pair for this worker incarnation (from the OS's randomness) and its certified
+/// name: host or `--name`, process id, and the key's fingerprint.
+fn worker_identity(name: Option<&str>) -> (Identity, String) {
     let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
         .ok()
         .map(|h| h.trim().to_string())
@@ -119,8 +111,11 @@ fn worker_id(name: Option<&str>) -> (String, u128) {
         .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' })
         .collect();
     let mut rng: rand::rngs::StdRng = rand::make_rng();
-    let key = ((rand::Rng::next_u64(&mut rng) as u128) << 64) | rand::Rng::next_u64(&mut rng) as u128;
-    (protocol::certified_name(&format!("{clean}-{}", std::process::id()), key), key)
+    let mut seed = [0u8; 32];
+    rand::Rng::fill_bytes(&mut rng, &mut seed);
+    let key = Identity::from_seed(&seed);
+    let name = identity::worker_name(&format!("{clean}-{}", std::process::id()), &key.public());
+    (key, name)
 }
 
 /// Serves runs until `shutdown` resolves (or, with `once`, the first run served ends).
@@ -135,60 +130,223 @@ pub async fn serve(
     } else {
         options.threads
     };
-    let (wid, key) = worker_id(options.name.as_deref());
-    info!(worker = %wid, threads, "worker started");
-    let mut warnings = Warnings::new();
-    let mut carry: Option<(String, Vec<ResultBatch>)> = None;
-    let mut last_wait_log: Option<Instant> = None;
-    // A finished run's coordinator stays on the bus a moment to tell everyone; do not rejoin it.
-    let mut memory = RunMemory::default();
+    let (key, name) = worker_identity(options.name.as_deref());
+    info!(worker = %name, threads, "worker started");
+    let me = serving::Identity {
+        name: name.clone(),
+        threads: threads as u32,
+        pinned: options.run.clone(),
+        once: options.once,
+    };
+    let mut machine = Serving::new(me, options.serving.clone(), rand::make_rng());
+    let (inbox, mut arrivals) = mpsc::unbounded_channel::<Arrival>();
+    let mut adapter = Adapter {
+        session,
+        key: Arc::new(key),
+        name,
+        threads,
+        options,
+        probed: probe::Probed::default(),
+        built: None,
+        problem: None,
+        token: None,
+        warnings: LogLimiter::new(Duration::from_secs(10)),
+        inbox,
+        start: Instant::now(),
+    };
+    let mut actions = Vec::new();
+    machine.handle(adapter.start.elapsed(), Event::Tick, &mut actions);
     loop {
-        let found = tokio::select! {
-            _ = shutdown.as_mut() => return Ok(ServeEnd::Shutdown),
-            found = find_run(&session, &options, &mut memory, &mut warnings) => found,
+        for action in std::mem::take(&mut actions) {
+            if let Some(end) = adapter.carry_out(action).await {
+                return end;
+            }
+        }
+        let now = adapter.start.elapsed();
+        let sleep = machine.next_deadline(now).map_or(Duration::from_secs(3600), |t| t.saturating_sub(now));
+        let event = tokio::select! {
+            _ = shutdown.as_mut() => Event::Shutdown,
+            Some(arrival) = arrivals.recv() => adapter.arrived(arrival),
+            _ = tokio::time::sleep(sleep.max(Duration::from_millis(1))) => Event::Tick,
         };
-        let (run, served) = match found {
-            Ok(Some(found)) => found,
-            Ok(None) => {
-                if last_wait_log.is_none_or(|t| t.elapsed() > Duration::from_secs(30)) {
-                    info!("waiting for a run: no coordinator on the bus");
-                    last_wait_log = Some(Instant::now());
-                }
-                tokio::select! {
-                    _ = shutdown.as_mut() => return Ok(ServeEnd::Shutdown),
-                    _ = tokio::time::sleep(Duration::from_millis(250)) => continue,
-                }
+        machine.handle(adapter.start.elapsed(), event, &mut actions);
+    }
+}
+
+/// What comes back from the adapter's tasks.
+enum Arrival {
+    /// An event for the policy.
+    Event(Event),
+    /// A run's problem was built: kept here, its description goes to the policy.
+    Built { run: String, outcome: Result<(Arc<dyn Problem>, serving::ProblemInfo), String> },
+    /// Something others on the bus sent that did not verify: logged, rate-limited.
+    Warning(&'static str, String),
+}
+
+/// Carries out the policy's actions; what comes back goes to the policy as events.
+struct Adapter {
+    session: zenoh::Session,
+    key: Arc<Identity>,
+    name: String,
+    threads: usize,
+    options: WorkerOptions,
+    probed: probe::Probed,
+    /// The problem built last, until its run is joined.
+    built: Option<(String, Arc<dyn Problem>)>,
+    /// The problem of the run being served.
+    problem: Option<(String, Arc<dyn Problem>)>,
+    token: Option<(String, zenoh::liveliness::LivelinessToken)>,
+    warnings: LogLimiter,
+    inbox: mpsc::UnboundedSender<Arrival>,
+    start: Instant,
+}
+
+/// Sends events from the adapter's tasks.
+#[derive(Clone)]
+struct Events(mpsc::UnboundedSender<Arrival>);
+
+impl Events {
+    fn send(&self, event: Event) -> Result<(), ()> {
+        self.0.send(Arrival::Event(event)).map_err(|_| ())
+    }
+}
+
+impl Adapter {
+    /// Takes in what a task sent back: the event for the policy.
+    fn arrived(&mut self, arrival: Arrival) -> Event {
+        match arrival {
+            Arrival::Event(event) => event,
+            Arrival::Built { run, outcome } => {
+                let outcome = outcome.map(|(problem, info)| {
+                    self.built = Some((run.clone(), problem));
+                    info
+                });
+                Event::Built { run, outcome }
             }
-            Err(refused @ Refused { .. }) => return Err(refused.into()),
-        };
-        last_wait_log = None;
-        let kept = carry.take().filter(|(r, _)| *r == run).map(|(_, batches)| batches).unwrap_or_default();
-        let me = Me { name: &wid, key, threads };
-        match serve_run(&session, &run, served, &me, &options, kept, &mut warnings, shutdown.as_mut()).await {
-            Ok(RunEnd::Finished) => {
-                info!(run = %run, "run finished");
-                memory.finished.insert(&run);
-                if options.once {
-                    return Ok(ServeEnd::RunEnded);
-                }
+            Arrival::Warning(reason, text) => {
+                self.warn(reason, text);
+                Event::Tick
             }
-            Ok(RunEnd::Shutdown) => return Ok(ServeEnd::Shutdown),
-            Ok(RunEnd::NoWork) => {
-                info!(run = %run, "no work from this run for a while and other runs are on the bus: trying them");
-                memory.avoid(&run, Duration::from_secs(10));
-            }
-            Ok(RunEnd::Lost(unsent)) => {
-                warn!(run = %run, "lost the coordinator; looking for a run again");
-                carry = (!unsent.is_empty()).then_some((run, unsent));
-            }
-            Err(RunError::Refused(reason)) => {
-                if options.run.is_some() || options.once {
-                    return Err(Refused { run, reason }.into());
-                }
-                warn!(run = %run, "skipping this run: {reason}");
-                memory.avoid(&run, Duration::from_secs(600));
-            }
-            Err(RunError::Fatal(e)) => return Err(e),
         }
     }
+
+    /// Logs a line about what others on the bus sent, at most once per reason per 10 s.
+    fn warn(&mut self, reason: &'static str, text: String) {
+        let mut lines = Vec::new();
+        self.warnings.log(self.start.elapsed(), Level::Warn, reason, || text, &mut lines);
+        for line in lines {
+            warn!("{}", line.text);
+        }
+    }
+
+    /// Does what `action` asks; `Some` when serving is over.
+    async fn carry_out(&mut self, action: Action) -> Option<Result<ServeEnd>> {
+        let session = self.session.clone();
+        let events = Events(self.inbox.clone());
+        match action {
+            Action::FindRuns => {
+                tokio::spawn(async move {
+                    let _ = events.send(Event::RunsFound(bus::find_runs(&session).await));
+                });
+            }
+            Action::Probe(runs) => {
+                let allowed = probe::Allowed {
+                    aborting_problems: self.options.allow_aborting_problems,
+                    memory_bytes: self.options.memory_budget_bytes,
+                };
+                let probed = self.probed.clone();
+                tokio::spawn(async move {
+                    let _ = events.send(Event::Probed(probe::probe(&session, runs, &allowed, &probed).await));
+                });
+            }
+            Action::Build(run) => {
+                let meta = self.probed.take(&run);
+                let inbox = self.inbox.clone();
+                tokio::spawn(async move {
+                    let outcome = match meta {
+                        Some(meta) => probe::build(meta).await,
+                        None => Err("its meta is no longer at hand".into()),
+                    };
+                    let _ = inbox.send(Arrival::Built { run, outcome });
+                });
+            }
+            Action::Join(run) => {
+                if let Some((built, problem)) = self.built.take()
+                    && built == run
+                {
+                    self.problem = Some((run.clone(), problem));
+                }
+                match self.session.liveliness().declare_token(keys::worker(&run, &self.name)).await {
+                    Ok(token) => self.token = Some((run, token)),
+                    Err(e) => warn!(run = %run, "cannot announce this worker on the run: {e}"),
+                }
+            }
+            Action::Leave(run) => {
+                if self.token.as_ref().is_some_and(|(r, _)| *r == run) {
+                    self.token = None;
+                }
+                if self.problem.as_ref().is_some_and(|(r, _)| *r == run) {
+                    self.problem = None;
+                }
+            }
+            Action::Pull(pull) => {
+                let (key, timeout) = (self.key.clone(), self.options.pull_timeout);
+                let inbox = self.inbox.clone();
+                tokio::spawn(async move {
+                    let (answer, warnings) = bus::pull(&session, &key, &pull, timeout).await;
+                    let _ = events.send(Event::Answered { pull: pull.counter, answer });
+                    for (reason, text) in warnings {
+                        let _ = inbox.send(Arrival::Warning(reason, text));
+                    }
+                });
+            }
+            Action::Evaluate { lease, items } => {
+                let Some((_, problem)) = self.problem.clone() else {
+                    // No problem at hand (the run was left): nothing to evaluate it with.
+                    return None;
+                };
+                let threads = self.threads;
+                tokio::spawn(async move {
+                    let started = Instant::now();
+                    let results = evaluate(problem, items, threads).await;
+                    let seconds = started.elapsed().as_secs_f64();
+                    let _ = events.send(Event::Evaluated { lease, results, seconds });
+                });
+            }
+            Action::CheckCoordinator(run) => {
+                tokio::spawn(async move {
+                    let alive = bus::coordinator_alive(&session, &run).await;
+                    let _ = events.send(Event::CoordinatorChecked { run, alive });
+                });
+            }
+            Action::Log(line) => match line.level {
+                Level::Debug => tracing::debug!("{}", line.text),
+                Level::Info => info!("{}", line.text),
+                Level::Warn => warn!("{}", line.text),
+            },
+            Action::Stop(Stopped::Shutdown) => return Some(Ok(ServeEnd::Shutdown)),
+            Action::Stop(Stopped::RunEnded) => return Some(Ok(ServeEnd::RunEnded)),
+            Action::Stop(Stopped::Refused { run, reason }) => return Some(Err(Refused { run, reason }.into())),
+        }
+        None
+    }
+}
+
+/// Evaluates a lease on `threads` threads with the engine `--direct` uses; results in lease order.
+async fn evaluate(problem: Arc<dyn Problem>, items: Vec<protocol::WorkItem>, threads: usize) -> Vec<protocol::ResultItem> {
+    tokio::task::spawn_blocking(move || {
+        let xs: Vec<Vec<f64>> = items.iter().map(|w| w.x.clone()).collect();
+        let evaluations = common::parallel::evaluate_in_parallel(problem.as_ref(), &xs, threads);
+        items
+            .iter()
+            .zip(evaluations)
+            .map(|(w, evaluation)| protocol::ResultItem {
+                generation: w.generation,
+                index: w.index,
+                evaluation: evaluation.map_err(protocol::bounded_reason),
+            })
+            .collect()
+    })
+    .await
+    .unwrap_or_default()
 }

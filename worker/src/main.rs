@@ -26,12 +26,24 @@ struct Args {
     /// A name for this worker in logs (default: the host name).
     #[arg(long)]
     name: Option<String>,
+    /// The most memory a run's problem may take to build, MB: a run asking more is skipped before
+    /// anything is built (fake runs cannot make this worker grow).
+    #[arg(long, default_value_t = 128.0, value_parser = positive_mb)]
+    memory_budget_mb: f64,
     /// Only check that the bus can be joined (exit 0) or not (exit 1): a health check.
     #[arg(long)]
     probe: bool,
     /// Serve diagnostic problems that abort this process on chosen designs (deployment tests only).
     #[arg(long, hide = true)]
     allow_aborting_problems: bool,
+}
+
+/// A finite number of megabytes above zero.
+fn positive_mb(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{text}` is not a number of megabytes above 0")),
+    }
 }
 
 /// Resolves on Ctrl-C or SIGTERM.
@@ -50,6 +62,7 @@ async fn main_async(args: Args) -> ExitCode {
         run: args.run.clone(),
         name: args.name.clone(),
         allow_aborting_problems: args.allow_aborting_problems,
+        memory_budget_bytes: args.memory_budget_mb * 1e6,
         ..Default::default()
     };
     // A bad configuration is fatal; an unreachable router is retried: workers may start first.

@@ -131,6 +131,24 @@ impl ProblemSpec {
         }
     }
 
+    /// What building the problem costs in memory, bytes, from its description alone (checked by a
+    /// worker against its own budget before it builds anything): each road is sampled twice a
+    /// step at every corner.
+    pub fn memory_bytes(&self) -> f64 {
+        const BASE: f64 = 64.0 * 1024.0;
+        match self {
+            ProblemSpec::Benchmark(_) => BASE,
+            ProblemSpec::Diagnostic(d) => BASE + 16.0 * d.n_vars as f64,
+            ProblemSpec::Suspension(spec) => {
+                let sim = &spec.scenario.sim;
+                let steps = (sim.t_end_s / sim.dt_s).max(0.0);
+                let roads = 1 + spec.robust.as_ref().map_or(0, |r| r.roads.len());
+                let per_road = (2.0 * steps + 2.0) * 8.0 * crate::vehicle::N_CORNERS as f64;
+                BASE + roads as f64 * per_road
+            }
+        }
+    }
+
     /// Builds the problem (within the budget): roads sampled, design space made.
     pub fn build(&self) -> Result<Box<dyn Problem>, ProblemError> {
         self.check_budget()?;
