@@ -286,6 +286,13 @@ pub struct TransportConfig {
     #[arg(long, env = "COORDINATOR_OWNER", value_parser = owner_name)]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub owner: Option<String>,
+    /// Evaluate this fraction of candidates (chosen by the run's seed) on a second worker, and
+    /// every result of a worker new to the run until enough of its results were confirmed; a
+    /// disagreement goes to a third worker, the majority is recorded, and the odd worker's results
+    /// are no longer taken alone. 0 (the default) trusts every worker with its own leases.
+    #[arg(long, value_parser = fraction)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub verify: Option<f64>,
     /// Keys of the table this program does not know: refused when the file is read.
     #[arg(skip)]
     #[serde(flatten, skip_serializing)]
@@ -302,6 +309,14 @@ fn owner_name(text: &str) -> Result<String, String> {
             protocol::printable(text, 40),
             protocol::identity::MAX_OWNER_BYTES
         ))
+    }
+}
+
+/// A fraction in [0, 1].
+fn fraction(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{text}` is not a fraction from 0 to 1")),
     }
 }
 
@@ -325,6 +340,7 @@ impl TransportConfig {
             max_workers: self.max_workers.or(file.max_workers),
             wait_for_router_s: self.wait_for_router_s.or(file.wait_for_router_s),
             owner: self.owner.clone().or_else(|| file.owner.clone()),
+            verify: self.verify.or(file.verify),
             unknown: file.unknown.clone(),
         }
     }
@@ -335,9 +351,12 @@ impl TransportConfig {
     }
 
     /// The dispatcher's settings these options ask for.
-    pub fn dispatch_settings(&self) -> DispatchSettings {
+    /// The dispatcher's settings; `seed` (the run's) picks the candidates `verify` checks.
+    pub fn dispatch_settings(&self, seed: u64) -> DispatchSettings {
         let defaults = DispatchSettings::default();
         DispatchSettings {
+            verify_fraction: self.verify.unwrap_or(0.0),
+            verify_seed: seed,
             lease_floor: self.lease_floor_ms.map_or(defaults.lease_floor, std::time::Duration::from_millis),
             stall_timeout: self.stall_timeout_s.map(std::time::Duration::from_secs_f64),
             max_workers: self.max_workers.unwrap_or(defaults.max_workers),

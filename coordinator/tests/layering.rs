@@ -14,7 +14,8 @@ fn workspace() -> PathBuf {
 
 /// The crates that do no I/O and read no clock, by directory: what each may depend on is another
 /// of them or one of [`PURE_EXTERNAL`].
-const PURE_CRATES: &[&str] = &["common", "common/protocol", "coordinator/optimizer", "coordinator/dispatcher"];
+const PURE_CRATES: &[&str] =
+    &["common", "common/protocol", "coordinator/optimizer", "coordinator/dispatcher", "worker/serving"];
 
 /// Crates from crates.io that compute and do nothing else (no threads, files, sockets or clock).
 const PURE_EXTERNAL: &[&str] =

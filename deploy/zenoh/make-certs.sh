@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Makes the certificates of mutual TLS on the bus, with openssl: a local certificate authority, a
 # router certificate for the names given, and one client certificate per role, whose common name
-# is the role the router's access control grants (router-mtls.json5): coordinator, worker, observer.
+# is the role the router's access control grants (router-mtls.json5): coordinator (or each name in
+# COORDINATORS), worker, observer.
 #   deploy/zenoh/make-certs.sh DIR [HOSTNAME...]     (default names: localhost, router)
 # Keep ca.key offline once the certificates are made; give each client ca.crt and its role's
 # certificate and key (mounted as /run/secrets/client.crt and client.key), the router ca.crt,
@@ -27,7 +28,9 @@ issue() {
 }
 issue router "${names[0]}" "subjectAltName=$san
 extendedKeyUsage=serverAuth"
-for role in coordinator worker observer; do
+# One certificate per coordinator (COORDINATORS, default `coordinator`: its common name is the owner
+# of its runs) and one per other role.
+for role in ${COORDINATORS:-coordinator} worker observer; do
     issue "$role" "$role" "extendedKeyUsage=clientAuth"
 done
 rm -f "$dir/ca.srl"

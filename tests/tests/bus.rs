@@ -72,7 +72,10 @@ fn three_workers_one_killed_mid_generation_give_the_identical_front() {
     let direct = direct_front(&strs(&args), &dir.join("direct"));
     assert_eq!(front_csv(&dir.join("bus")), direct);
     let transport = &front_json(&dir.join("bus"))["transport"];
-    assert!(transport["requeued_lost_worker"].as_u64().unwrap() > 0, "{transport}");
+    // Its candidates went to the others: re-queued when its death was confirmed, or, held by a
+    // worker still new to the run, copied to a proven one before that.
+    let count = |k: &str| transport[k].as_u64().unwrap();
+    assert!(count("requeued_lost_worker") + count("copied_from_unproven") > 0, "{transport}");
     assert_eq!(transport["results"].as_u64().unwrap(), 24 * 6, "every candidate recorded once: {transport}");
     for (i, mut w) in workers.into_iter().enumerate() {
         if i != 1 {
@@ -171,14 +174,21 @@ async fn rogue_requests(port: u16, run: &str) -> Vec<String> {
     config.insert_json5("connect/endpoints", &format!("[\"{}\"]", endpoint(port))).unwrap();
     config.insert_json5("scouting/multicast/enabled", "false").unwrap();
     let session = zenoh::open(config).await.unwrap();
-    let pull = protocol::encode(&protocol::Message::Pull(protocol::PullRequest {
-        worker: "rogue".into(),
-        key: 0,
-        threads: 1,
-        problem_digest: 0,
-        seconds_per_candidate: 0.0,
-        results: None,
-    }));
+    // A well-signed pull of a worker that evaluates another problem.
+    let key = protocol::identity::Identity::from_seed(&[3; 32]);
+    let pull = protocol::encode(&protocol::pull_message(
+        &key,
+        &protocol::Pull {
+            run: run.to_string(),
+            worker: protocol::identity::worker_name("rogue", &key.public()),
+            counter: 1,
+            threads: 1,
+            problem_digest: 0,
+            seconds_per_candidate: 0.0,
+            wants_work: true,
+            results: None,
+        },
+    ));
     // The same request as another protocol version would write it: the next version.
     let mut other_version = pull.clone();
     assert_eq!(other_version[5], protocol::PROTOCOL_VERSION as u8);
@@ -204,7 +214,14 @@ async fn rogue_requests(port: u16, run: &str) -> Vec<String> {
                 tokio::time::timeout(Duration::from_secs(10), replies.recv_async()).await.expect("reply in time")
             {
                 match reply.result() {
-                    Ok(_) => answers.push(format!("{key}: ok")),
+                    // A signed answer: what it says.
+                    Ok(sample) => match protocol::decode(&sample.payload().to_bytes()) {
+                        Ok(protocol::Message::Answer(signed)) => {
+                            let answer: protocol::Answer = signed.peek().unwrap();
+                            answers.push(format!("{key}: {:?}", answer.reply));
+                        }
+                        other => answers.push(format!("{key}: ok {:?}", other.map(|m| m.kind()))),
+                    },
                     Err(e) => answers.push(format!("{key}: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
                 }
             }
@@ -232,7 +249,7 @@ fn bad_messages_and_other_versions_are_refused_and_the_run_is_unaffected() {
     let (theirs, ours) = (protocol::PROTOCOL_VERSION + 1, protocol::PROTOCOL_VERSION);
     let refusal = format!("refused: this worker speaks protocol version {theirs}, the coordinator version {ours}");
     assert!(joined.contains(&refusal), "{joined}");
-    assert!(joined.contains("refused: the worker's problem differs"), "{joined}");
+    assert!(joined.contains("Refused(ProblemDiffers)"), "{joined}");
     assert!(joined.contains("bad request"), "{joined}");
     // A real worker then serves the run to its end, unaffected.
     let mut w = worker(port, &dir, "w", &["--once"]);

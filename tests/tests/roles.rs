@@ -1,27 +1,35 @@
-//! Roles on the bus, enforced by the router: zenohd 1.10.2 with the shipped access-control
-//! configurations (deploy/zenoh/router-usrpwd.json5 and router-mtls.json5, their /run/secrets
-//! paths pointed at secrets made by the shipped make-secrets.sh). A client holding worker
-//! credentials that acts as a coordinator (announces a run, serves its meta, puts on a status key)
-//! is refused by the router: honest workers never see its run, watchers never see its status, and
-//! the real run ends with the direct run's front. Without access control the same acts succeed,
-//! so the test can tell.
+//! Roles on the bus, enforced by the router: zenohd 1.10.2 with the access-control configurations
+//! that the shipped make-secrets.sh writes for two coordinators (`coordinator` and `rival`). A
+//! client holding worker credentials that acts as a coordinator (announces a run, serves its meta,
+//! puts on a status key) is refused by the router; so is the rival coordinator when it declares the
+//! real run's keys (its pull and meta queryables, its token, its status): a run belongs to its
+//! coordinator. Honest workers never see a fake run, watchers never see a forged status, the only
+//! meta of the real run is its own, and the real run ends with the direct run's front. Without
+//! access control the same acts succeed, so the test can tell.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use common::problems::{Diagnostic, ProblemSpec};
 use end_to_end::*;
-use protocol::{self, Message, RunMeta, keys};
+use protocol::{self, RunMeta, keys};
 
 const LONG: Duration = Duration::from_secs(120);
 const BNH: &[&str] = &["--problem", "bnh", "--pop", "16", "--generations", "10", "--seed", "8", "--no-plots"];
-const FAKE_RUN: &str = "0000000000000000000000000000fa4e";
+/// The impostor's run: a valid id, certified by its own key.
+const FAKE_RUN: &str = "worker.4b79f8d0c50e2a4e0c8a4a2a5a5d3b8f";
 
-/// Every secret of a secured bus, made by the shipped script.
+/// A key for the impostor's meta (it cannot sign as any real run).
+fn fake_run_key() -> protocol::identity::Identity {
+    protocol::identity::Identity::from_seed(&[0xfa; 32])
+}
+
+/// Every secret of a secured bus with two coordinators, made by the shipped script.
 fn make_secrets(dir: &Path) -> PathBuf {
     let secrets = dir.join("secrets");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/make-secrets.sh");
     let status = std::process::Command::new("bash")
+        .env("COORDINATORS", "coordinator rival")
         .arg(script)
         .arg(&secrets)
         .arg("localhost")
@@ -59,11 +67,10 @@ impl Client {
     /// a forged status on every run's status key. The declarations are returned to keep them.
     fn impersonate_a_coordinator(&self, real_run: &str) -> impl Sized {
         let problem = ProblemSpec::Diagnostic(Diagnostic { abort_below: Some(2.0), ..Diagnostic::default() });
-        let meta = protocol::encode(&Message::Meta(RunMeta {
-            run: FAKE_RUN.into(),
-            problem_digest: protocol::problem_digest(&problem),
-            problem,
-        }));
+        let meta = protocol::encode(&protocol::meta_message(
+            &fake_run_key(),
+            &RunMeta { run: FAKE_RUN.into(), problem_digest: protocol::problem_digest(&problem), problem },
+        ));
         self.rt.block_on(async {
             let s = &self.session;
             let queryable = s.declare_queryable(keys::meta(FAKE_RUN)).await.unwrap();
@@ -77,6 +84,53 @@ impl Client {
                 s.put(keys::status(run), r#"{"forged": true, "finished": true}"#).await.unwrap();
             }
             token
+        })
+    }
+
+    /// Declares the real run's own keys as another coordinator would to take it over: a pull and
+    /// a meta queryable that answer with forgeries, its coordinator token, a forged status; and a
+    /// run of its own (allowed), whose id it returns with what it declared.
+    fn take_over(&self, real_run: &str) -> (String, impl Sized) {
+        let own = protocol::identity::run_id("rival", &fake_run_key().public());
+        self.rt.block_on(async {
+            let s = &self.session;
+            let own_token = s.liveliness().declare_token(keys::coordinator(&own)).await.unwrap();
+            if std::env::var("SKIP_ATTACK").is_ok() {
+                return (own.clone(), (Vec::new(), None, own_token));
+            }
+            let mut kept = Vec::new();
+            for key in [keys::pull(real_run), keys::meta(real_run)] {
+                let queryable = s.declare_queryable(key).complete(true).await.unwrap();
+                kept.push(tokio::spawn(async move {
+                    while let Ok(q) = queryable.recv_async().await {
+                        let _ = q.reply(q.key_expr().clone(), b"forged".to_vec()).await;
+                    }
+                }));
+            }
+            let real_token = s.liveliness().declare_token(keys::coordinator(real_run)).await.unwrap();
+            s.put(keys::status(real_run), r#"{"forged": true, "finished": true}"#).await.unwrap();
+            (own.clone(), (kept, Some(real_token), own_token))
+        })
+    }
+
+    /// The answers to a query of `key` (each as its bytes).
+    fn ask(&self, key: &str) -> Vec<Vec<u8>> {
+        self.rt.block_on(async {
+            let replies = self
+                .session
+                .get(key)
+                .target(zenoh::query::QueryTarget::All)
+                .consolidation(zenoh::query::ConsolidationMode::None)
+                .timeout(Duration::from_secs(2))
+                .await
+                .unwrap();
+            let mut out = Vec::new();
+            while let Ok(r) = replies.recv_async().await {
+                if let Ok(s) = r.result() {
+                    out.push(s.payload().to_bytes().into_owned());
+                }
+            }
+            out
         })
     }
 
@@ -145,13 +199,28 @@ fn secured_run(
     });
     assert_eq!(meta, Some(true), "the observer got the run's meta");
     let _fake = impostor.impersonate_a_coordinator(&real);
+    // The rival coordinator tries to take the real run over: its credentials cover its own runs only.
+    let rival = Client::connect(endpoint, Some(&role("rival"))).expect("the rival connects");
+    let (rivals_own, _taken) = rival.take_over(&real);
+    std::thread::sleep(Duration::from_millis(300));
+    for _ in 0..6 {
+        eprintln!("DEBUG rival sees {:?}, observer sees {:?}, own {rivals_own}", rival.runs(), observer.runs());
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let metas = observer.ask(&keys::meta(&real));
+    assert_eq!(metas.len(), 1, "only the run's own meta answers: {} answers", metas.len());
+    assert!(protocol::open_meta(&real, &metas[0]).is_ok(), "the meta is the run's own");
     for config in refused {
         assert!(Client::connect(endpoint, config.as_deref()).is_none(), "a client with {config:?} was let in");
     }
     // What an honest worker sees: only the real run.
     let honest_view = Client::connect(endpoint, Some(&role("worker"))).expect("connects");
     std::thread::sleep(Duration::from_millis(300));
-    assert_eq!(honest_view.runs(), vec![real.clone()], "the impostor's run is visible");
+    let mut seen_runs = honest_view.runs();
+    seen_runs.sort();
+    let mut expected = vec![real.clone(), rivals_own.clone()];
+    expected.sort();
+    assert_eq!(seen_runs, expected, "the worker impostor's run is visible, or the rival's own is not");
     // An honest worker pinned to nothing, with --once: a run it had to refuse would end it with 2.
     let worker_config = role("worker");
     let mut worker = Proc::spawn(
@@ -254,5 +323,41 @@ fn the_shipped_router_configurations_grant_the_same_roles_and_the_protocols_mess
             config.get_json("transport/link/rx/max_message_size").unwrap(),
             protocol::ZENOH_MAX_MESSAGE_BYTES.to_string()
         );
+    }
+}
+
+#[test]
+fn debug_rival_alone() {
+    let dir = scratch("roles-debug");
+    let secrets = make_secrets(&dir);
+    let router_config = secrets.join("local/router-usrpwd.json5");
+    let role = |r: &str| secrets.join(format!("{r}-usrpwd.json5"));
+    let endpoint = endpoint(free_port());
+    let _router = zenohd(&endpoint, Some(&router_config), &dir, "zenohd");
+    let observer = Client::connect(&endpoint, Some(&role("observer"))).unwrap();
+    let _statuses =
+        observer.rt.block_on(async { observer.session.declare_subscriber("suspension-opt/*/status").await }).unwrap();
+    let impostor = Client::connect(&endpoint, Some(&role("worker"))).unwrap();
+    let out = dir.join("bus");
+    let cc = role("coordinator");
+    let mut args = vec!["run", "--connect", &endpoint, "--zenoh-config", cc.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    args.extend(BNH);
+    let _coordinator = Proc::spawn("coordinator", &args, &dir, "coordinator");
+    let real = impostor.wait_for_a_run();
+    eprintln!("DEBUG real {real}");
+    let _fake = impostor.impersonate_a_coordinator(&real);
+    let mut keep = Vec::new();
+    for who in ["rival", "coordinator"] {
+        let c = Client::connect(&endpoint, Some(&role(who))).unwrap();
+        let own = protocol::identity::run_id(who, &fake_run_key().public());
+        let t = c.rt.block_on(async { c.session.liveliness().declare_token(keys::coordinator(&own)).await.unwrap() });
+        let t2 = if std::env::var("DENIED_TOO").is_ok() && who == "rival" {
+            Some(c.rt.block_on(async { c.session.liveliness().declare_token(keys::coordinator(&real)).await.unwrap() }))
+        } else {
+            None
+        };
+        std::thread::sleep(Duration::from_millis(500));
+        eprintln!("DEBUG {who}: observer sees {:?}", observer.runs());
+        keep.push((c, t, t2));
     }
 }

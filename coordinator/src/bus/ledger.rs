@@ -7,16 +7,14 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-use protocol::{self, Message};
+use protocol::{Answer, Reply};
 
-use super::dispatcher::{Action, PullId, Source};
+use super::dispatcher::{Action, Source};
 
 /// Workers tracked at once (the dispatcher's own table may be larger; the rest are counted).
 pub const MAX_TRACKED: usize = 1024;
 /// Workers listed in a status (the busiest first).
 pub const MAX_LISTED: usize = 64;
-/// Pulls remembered until answered (every pull is answered; this bounds a flood of them).
-const MAX_OPEN_PULLS: usize = 4096;
 /// Throughput is measured over this window.
 const WINDOW: Duration = Duration::from_secs(10);
 
@@ -56,7 +54,6 @@ pub struct LedgerView {
 #[derive(Debug, Default)]
 pub struct Ledger {
     workers: HashMap<Box<str>, WorkerRow>,
-    open_pulls: HashMap<PullId, Box<str>>,
     deaths: u64,
     untracked: u64,
     changed: bool,
@@ -65,16 +62,6 @@ pub struct Ledger {
 }
 
 impl Ledger {
-    /// A pull arrived (before the dispatcher sees it): whose it claims to be.
-    pub fn pull(&mut self, pull: PullId, message: &Result<Message, protocol::DecodeError>) {
-        if let Ok(Message::Pull(request)) = message
-            && protocol::valid_worker_name(&request.worker)
-            && self.open_pulls.len() < MAX_OPEN_PULLS
-        {
-            self.open_pulls.insert(pull, request.worker.as_str().into());
-        }
-    }
-
     pub fn appeared(&mut self, now: Duration, name: &str) {
         if !protocol::valid_worker_name(name) || self.workers.contains_key(name) {
             return;
@@ -94,22 +81,16 @@ impl Ledger {
         }
     }
 
-    /// An action the adapter carries out. A lease goes only to the certified worker that pulled,
-    /// so the pull's claimed name is its holder's.
+    /// An action the adapter carries out. A lease answers only a pull whose signature showed it
+    /// comes from the worker it names, so the answer's worker is the lease's holder.
     pub fn action(&mut self, now: Duration, action: &Action) {
         match action {
-            Action::Reply { pull, message } => {
-                let holder = self.open_pulls.remove(pull);
-                if let (Some(name), Message::Lease(lease)) = (holder, message)
-                    && let Some(w) = self.workers.get_mut(&name)
-                {
+            Action::Reply { answer: Answer { worker, reply: Reply::Lease { items, .. }, .. }, .. } => {
+                if let Some(w) = self.workers.get_mut(worker.as_str()) {
                     w.leases += 1;
-                    w.candidates_leased += lease.items.len() as u64;
+                    w.candidates_leased += items.len() as u64;
                     self.changed = true;
                 }
-            }
-            Action::Refuse { pull, .. } => {
-                self.open_pulls.remove(pull);
             }
             Action::Record { source: Source::Lease { worker, .. }, .. } => {
                 if let Some(w) = self.workers.get_mut(worker) {
@@ -168,18 +149,8 @@ impl Ledger {
 mod tests {
     use super::*;
     use common::problems::Scores;
-    use protocol::{LeaseId, LeaseReply, PullRequest, WorkItem};
-
-    fn pull_from(name: &str) -> Result<Message, protocol::DecodeError> {
-        Ok(Message::Pull(PullRequest {
-            worker: name.into(),
-            key: 1,
-            threads: 1,
-            problem_digest: 0,
-            seconds_per_candidate: 0.0,
-            results: None,
-        }))
-    }
+    use crate::bus::dispatcher::PullId;
+    use protocol::{LeaseId, WorkItem};
 
     #[test]
     fn leases_results_and_deaths_are_counted_per_worker_and_departed_workers_leave() {
@@ -188,13 +159,10 @@ mod tests {
         l.appeared(t(0), "a-1-00");
         l.appeared(t(0), "b-2-00");
         l.appeared(t(0), "bad name");
-        l.pull(PullId(1), &pull_from("a-1-00"));
-        let lease = LeaseReply {
-            acked: None,
-            lease: LeaseId(9),
-            items: (0..3).map(|index| WorkItem { generation: 0, index, x: vec![] }).collect(),
-        };
-        l.action(t(1), &Action::Reply { pull: PullId(1), message: Message::Lease(lease) });
+        let items = (0..3).map(|index| WorkItem { generation: 0, index, x: vec![] }).collect();
+        let answer =
+            Answer { run: "r".into(), worker: "a-1-00".into(), pull: 1, acked: None, reply: Reply::Lease { lease: LeaseId(9), items } };
+        l.action(t(1), &Action::Reply { pull: PullId(1), answer });
         for index in 0..3 {
             l.action(
                 t(2),

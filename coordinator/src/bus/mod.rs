@@ -24,7 +24,7 @@ use zenoh::sample::SampleKind;
 
 use common::problems::{Evaluation, ProblemSpec};
 use protocol::identity::Identity;
-use protocol::{self, Message, RunMeta, WorkItem, keys};
+use protocol::{self, RunMeta, WorkItem, keys};
 use worker::session::payload_bytes;
 
 use crate::evaluator::Evaluator;
@@ -118,7 +118,8 @@ impl ZenohEvaluator {
         let (commands, command_rx) = mpsc::unbounded_channel();
         let (results_tx, results) = mpsc::unbounded_channel();
         let digest = protocol::problem_digest(&problem);
-        let meta = protocol::encode(&Message::Meta(RunMeta { run: run.clone(), problem_digest: digest, problem }));
+        let meta =
+            protocol::encode(&protocol::meta_message(&identity, &RunMeta { run: run.clone(), problem_digest: digest, problem }));
         let client_of_router = settings.client_of_router;
         let machine = Dispatcher::new(run.clone(), digest, shape, settings, rand::make_rng());
         let (token, meta_task, dispatcher, live, live_task) = runtime.block_on(async {
@@ -147,6 +148,7 @@ impl ZenohEvaluator {
             });
             let adapter = Adapter {
                 session: session.clone(),
+                identity: identity.clone(),
                 shared: shared.clone(),
                 client_of_router,
                 run: run.clone(),
@@ -246,6 +248,8 @@ impl Drop for ZenohEvaluator {
 /// Turns Zenoh traffic into dispatcher events and carries out the dispatcher's actions.
 struct Adapter {
     session: zenoh::Session,
+    /// The run's key: every answer is signed with it.
+    identity: Arc<Identity>,
     shared: Arc<Mutex<Shared>>,
     client_of_router: bool,
     run: String,
@@ -266,13 +270,17 @@ impl Adapter {
         let mut queries: HashMap<PullId, Query> = HashMap::new();
         let mut next_pull = 0u64;
         let mut finished = false;
-        let mut tick = tokio::time::interval(Duration::from_millis(100));
+        // Viewers' worker rows are refreshed at most once a second; the dispatcher is woken when
+        // it next has something to do.
+        let mut refresh = tokio::time::interval(Duration::from_secs(1));
         let mut actions = Vec::new();
         let mut ledger = Ledger::default();
         let mut republish = (Duration::ZERO, false);
         // Answers of token checks come back here as worker names.
         let (found_tx, mut found) = mpsc::unbounded_channel::<String>();
         loop {
+            let now = start.elapsed();
+            let wake = machine.next_deadline(now).map_or(Duration::from_secs(3600), |t| t.saturating_sub(now));
             tokio::select! {
                 Some(name) = found.recv() => {
                     machine.handle(start.elapsed(), Event::WorkerAppeared { name }, &mut actions);
@@ -282,10 +290,11 @@ impl Adapter {
                     let pull = PullId(next_pull);
                     next_pull += 1;
                     let bytes = query.payload().map(|p| payload_bytes(p).into_owned()).unwrap_or_default();
-                    queries.insert(pull, query);
+                    let size = bytes.len();
                     let message = protocol::decode(&bytes);
-                    ledger.pull(pull, &message);
-                    machine.handle(start.elapsed(), Event::Pull { pull, message }, &mut actions);
+                    drop(bytes);
+                    queries.insert(pull, query);
+                    machine.handle(start.elapsed(), Event::Pull { pull, message, bytes: size }, &mut actions);
                 }
                 sample = workers.recv_async() => {
                     let Ok(sample) = sample else { break };
@@ -314,21 +323,21 @@ impl Adapter {
                     };
                     machine.handle(start.elapsed(), event, &mut actions);
                 }
-                _ = tick.tick() => {
+                _ = tokio::time::sleep(wake.max(Duration::from_millis(1))) => {
                     machine.handle(start.elapsed(), Event::Tick, &mut actions);
-                    let done = machine.is_done(start.elapsed());
-                    if done {
-                        actions.iter().for_each(|a| ledger.action(start.elapsed(), a));
-                    }
-                    // The last time, whatever the period: viewers keep the final counts.
-                    self.refresh_workers(&mut ledger, start.elapsed(), &mut republish, done);
-                    if done {
-                        self.carry_out(&mut actions, &mut queries, &results, &found_tx).await;
-                        break;
-                    }
+                }
+                _ = refresh.tick() => {
+                    machine.handle(start.elapsed(), Event::Tick, &mut actions);
+                    self.refresh_workers(&mut ledger, start.elapsed(), &mut republish, false);
                 }
             }
             actions.iter().for_each(|a| ledger.action(start.elapsed(), a));
+            if machine.is_done(start.elapsed()) {
+                // The last time, whatever the period: viewers keep the final counts.
+                self.refresh_workers(&mut ledger, start.elapsed(), &mut republish, true);
+                self.carry_out(&mut actions, &mut queries, &results, &found_tx).await;
+                break;
+            }
             self.carry_out(&mut actions, &mut queries, &results, &found_tx).await;
             let mut shared = self.shared.lock().expect("bus state lock");
             shared.counters.clone_from(machine.counters());
@@ -345,20 +354,26 @@ impl Adapter {
     ) {
         for action in actions.drain(..) {
             match action {
-                Action::Reply { pull, message } => {
+                Action::Reply { pull, answer } => {
                     if let Some(q) = queries.remove(&pull) {
-                        let _ = q.reply(q.key_expr().clone(), protocol::encode(&message)).await;
+                        let bytes = protocol::encode(&protocol::answer_message(&self.identity, &answer));
+                        let _ = q.reply(q.key_expr().clone(), bytes).await;
                     }
                 }
-                Action::Refuse { pull, reason } => {
+                Action::RefuseUnreadable { pull, reason } => {
                     if let Some(q) = queries.remove(&pull) {
                         let _ = q.reply_err(reason).await;
                     }
+                }
+                Action::Drop { pull } => {
+                    // Dropped unanswered: its sender's query ends empty.
+                    queries.remove(&pull);
                 }
                 Action::Record { generation, index, evaluation, .. } => {
                     let _ = results.send((generation, index, evaluation));
                 }
                 Action::Log(line) => match line.level {
+                    Level::Debug => tracing::debug!("{}", line.text),
                     Level::Info => info!("{}", line.text),
                     Level::Warn => warn!("{}", line.text),
                 },

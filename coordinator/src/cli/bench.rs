@@ -196,19 +196,27 @@ pub fn run(args: BenchArgs) -> Result<()> {
 /// to run dry. Returns the median over `repeat` rounds of the time per pull, s.
 fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f64 {
     use coordinator::bus::dispatcher::{Action, DispatchSettings, Dispatcher, Event, ProblemShape, PullId};
-    use protocol::{PullRequest, ResultBatch, ResultItem};
+    use protocol::identity::{self, Identity};
+    use protocol::{Pull, Reply, ResultBatch, ResultItem};
     use rand::SeedableRng;
     let shape = ProblemShape { n_vars: 2, n_objectives: 2, n_constraints: 0 };
-    // One candidate per lease, so that every pull does the same work whatever the worker count.
-    let settings = DispatchSettings { target_lease_time: Duration::from_nanos(1), ..DispatchSettings::default() };
+    // One candidate per lease, so that every pull does the same work whatever the worker count;
+    // allowances that never drop a pull (this measures the work of one).
+    let settings = DispatchSettings {
+        target_lease_time: Duration::from_nanos(1),
+        pulls_per_worker_per_s: 1e9,
+        unproven_pulls_per_s: 1e9,
+        ..DispatchSettings::default()
+    };
+    let run = identity::run_id("bench", &Identity::from_seed(&[1; 32]).public());
     let mut times = Vec::new();
     for _ in 0..repeat.max(1) {
-        let mut d =
-            Dispatcher::new("bench".into(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
+        let mut d = Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
+        let keys: Vec<Identity> = (0..workers).map(|i| Identity::from_seed(&seed_of(i))).collect();
         let names: Vec<String> =
-            (0..workers).map(|i| protocol::certified_name(&format!("worker-{i}"), i as u128)).collect();
+            keys.iter().enumerate().map(|(i, k)| identity::worker_name(&format!("worker-{i}"), &k.public())).collect();
         for name in &names {
             d.handle(now, Event::WorkerAppeared { name: name.clone() }, &mut out);
         }
@@ -220,30 +228,36 @@ fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f
         // One warm-up round, so every worker holds a lease; then the measured pulls.
         for k in 0..workers + pulls {
             let w = k % workers;
-            let request = PullRequest {
+            let request = Pull {
+                run: run.clone(),
                 worker: names[w].clone(),
-                key: w as u128,
+                counter: k as u64 + 1,
                 threads: 1,
                 problem_digest: 1,
                 seconds_per_candidate: 1e-4,
+                wants_work: true,
                 results: carry[w].take(),
             };
             out.clear();
             now += Duration::from_micros(10);
-            let event = Event::Pull { pull: PullId(k as u64), message: Ok(protocol::Message::Pull(request)) };
+            let message = protocol::pull_message(&keys[w], &request);
+            let bytes = protocol::encode(&message).len();
+            let event = Event::Pull { pull: PullId(k as u64), message: Ok(message), bytes };
             let start = Instant::now();
             d.handle(now, event, &mut out);
             if k >= workers {
                 spent += start.elapsed();
             }
             for action in out.drain(..) {
-                if let Action::Reply { message: protocol::Message::Lease(l), .. } = action {
-                    let items = l.items.iter().map(|i| ResultItem {
+                if let Action::Reply { answer, .. } = action
+                    && let Reply::Lease { lease, items } = answer.reply
+                {
+                    let items = items.iter().map(|i| ResultItem {
                         generation: i.generation,
                         index: i.index,
                         evaluation: Ok(Scores { objectives: vec![0.0, 1.0], constraints: vec![] }),
                     });
-                    carry[w] = Some(ResultBatch { lease: l.lease, items: items.collect() });
+                    carry[w] = Some(ResultBatch { lease, items: items.collect() });
                 }
             }
         }
@@ -284,35 +298,41 @@ fn bench_dispatcher(args: &BenchArgs) {
 /// token to appear (someone must be evicted) and for one tick of the clock, s.
 fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
     use coordinator::bus::dispatcher::{DispatchSettings, Dispatcher, Event, ProblemShape, PullId};
-    use protocol::{Message, PullRequest, WorkItem};
+    use protocol::identity::{self, Identity};
+    use protocol::{Pull, WorkItem};
     use rand::SeedableRng;
     let shape = ProblemShape { n_vars: 2, n_objectives: 2, n_constraints: 0 };
-    let settings = DispatchSettings { max_workers: cap, ..DispatchSettings::default() };
+    let settings = DispatchSettings { max_workers: cap, unproven_pulls_per_s: 1e9, ..DispatchSettings::default() };
+    let run = identity::run_id("bench", &Identity::from_seed(&[1; 32]).public());
     let (mut tokens, mut ticks) = (Vec::new(), Vec::new());
     for _ in 0..repeat.max(1) {
-        let mut d =
-            Dispatcher::new("bench".into(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
+        let mut d = Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
         let items = (0..100).map(|i| WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
         d.handle(now, Event::Generation { generation: 1, items: items.collect(), oldest: 1 }, &mut out);
         for i in 0..cap {
-            let name = protocol::certified_name(&format!("s-{i}"), i as u128);
+            let key = Identity::from_seed(&seed_of(i));
+            let name = identity::worker_name(&format!("s-{i}"), &key.public());
             d.handle(now, Event::WorkerAppeared { name: name.clone() }, &mut out);
-            let request = PullRequest {
+            let request = Pull {
+                run: run.clone(),
                 worker: name,
-                key: i as u128,
+                counter: 1,
                 threads: 1,
                 problem_digest: 1,
                 seconds_per_candidate: 1e-3,
+                wants_work: true,
                 results: None,
             };
-            d.handle(now, Event::Pull { pull: PullId(i as u64), message: Ok(Message::Pull(request)) }, &mut out);
+            let message = protocol::pull_message(&key, &request);
+            let bytes = protocol::encode(&message).len();
+            d.handle(now, Event::Pull { pull: PullId(i as u64), message: Ok(message), bytes }, &mut out);
         }
         let newcomers = 1_000;
         let start = Instant::now();
         for i in 0..newcomers {
-            let name = protocol::certified_name(&format!("newcomer-{i}"), i as u128);
+            let name = identity::worker_name(&format!("newcomer-{i}"), &Identity::from_seed(&seed_of(cap + i)).public());
             d.handle(now, Event::WorkerAppeared { name }, &mut out);
             out.clear();
         }
@@ -327,6 +347,13 @@ fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
         ticks.push(start.elapsed().as_secs_f64() / n_ticks as f64);
     }
     (median(tokens), median(ticks))
+}
+
+/// A fixed key seed per bench worker.
+fn seed_of(i: usize) -> [u8; 32] {
+    let mut seed = [7u8; 32];
+    seed[..8].copy_from_slice(&(i as u64).to_le_bytes());
+    seed
 }
 
 /// Candidates of one generation for a problem, with deterministic positions.

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use common::problems::ProblemSpec;
-use protocol::{self, Message};
+use protocol;
 
 use protocol::keys;
 
@@ -533,14 +533,9 @@ impl Board {
     /// Takes a run's meta (the protocol's `Meta` message) in: its problem, if it is a problem this
     /// program can build within the budget and the meta is the run's own.
     pub fn apply_meta(&mut self, run: &str, bytes: &[u8]) {
-        let problem = match protocol::decode(bytes) {
-            Ok(Message::Meta(m))
-                if m.run == run
-                    && m.problem_digest == protocol::problem_digest(&m.problem)
-                    && m.problem.check_budget().is_ok() =>
-            {
-                m.problem
-            }
+        // Signed by the key the run id certifies, naming the run, its digest its problem's.
+        let problem = match protocol::open_meta(run, bytes) {
+            Ok(m) if m.problem.check_budget().is_ok() => m.problem,
             _ => return self.refuse(Some(run)),
         };
         if let Some(r) = self.runs.get_mut(run) {
@@ -760,7 +755,7 @@ mod tests {
     #[test]
     fn runs_are_bounded_and_ended_ones_make_room() {
         let mut b = Board::default();
-        let id = |i: usize| format!("{i:032x}");
+        let id = |i: usize| format!("open.{i:032x}");
         for i in 0..MAX_RUNS {
             b.apply(0.0, Sample::Announced { run: id(i), meta: None });
         }
