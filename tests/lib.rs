@@ -187,38 +187,67 @@ pub fn direct_front(args: &[&str], out: &Path) -> String {
     front_csv(out)
 }
 
-/// zenohd 1.10.2: `$ZENOHD`, else the machine's cached install, made on first use by
-/// `deploy/zenoh/install-zenohd.sh` (cargo install --locked; the one `.ci/run` uses too).
-pub fn zenohd_binary() -> PathBuf {
-    static PATH: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+/// zenohd 1.10.2, if it is to be used: `$ZENOHD`, else this machine's cached install
+/// (`deploy/zenoh/install-zenohd.sh`, cargo install --locked), made first when
+/// `SUSPENSION_REQUIRE_ZENOHD` is set (`.ci/run` sets it, after installing it). Without either,
+/// None: a first `cargo test` on a fresh machine does not wait ~10 minutes for the install, and
+/// the tests use the built-in router instead (the same Zenoh 1.10.2 router, as `coordinator
+/// router`), saying so once.
+pub fn zenohd_binary() -> Option<PathBuf> {
+    static PATH: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
     PATH.get_or_init(|| {
         if let Some(p) = std::env::var_os("ZENOHD") {
-            return PathBuf::from(p);
+            return Some(PathBuf::from(p));
         }
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/install-zenohd.sh");
-        let out = Command::new("bash").arg(script).stderr(Stdio::inherit()).output().expect("bash runs");
-        assert!(out.status.success(), "installing zenohd 1.10.2 failed");
-        PathBuf::from(String::from_utf8(out.stdout).expect("a path").trim())
+        let required = std::env::var_os("SUSPENSION_REQUIRE_ZENOHD").is_some();
+        let out = Command::new("bash")
+            .arg(script)
+            .env("ZENOHD_INSTALL", if required { "yes" } else { "no" })
+            .stderr(Stdio::inherit())
+            .output()
+            .expect("bash runs");
+        if out.status.success() {
+            return Some(PathBuf::from(String::from_utf8(out.stdout).expect("a path").trim()));
+        }
+        assert!(!required, "installing zenohd 1.10.2 failed");
+        eprintln!(
+            "zenohd 1.10.2 is not installed here: these tests use the built-in router (coordinator router); \
+             deploy/zenoh/install-zenohd.sh installs zenohd (~10 minutes), and .ci/run uses it"
+        );
+        None
     })
     .clone()
 }
 
-/// A real zenohd on a loopback endpoint, with an optional configuration file; ready when its port
-/// accepts connections.
+/// A router on a loopback endpoint, with an optional configuration file: zenohd 1.10.2 where
+/// [`zenohd_binary`] has one, else the built-in router; ready when its port accepts connections.
 pub fn zenohd(endpoint: &str, config: Option<&Path>, dir: &Path, name: &str) -> Proc {
-    let listen = format!("listen/endpoints:[\"{endpoint}\"]");
-    let mut args: Vec<String> = vec!["--no-multicast-scouting".into(), "--cfg".into(), listen];
-    if let Some(c) = config {
-        args.extend(["-c".into(), c.display().to_string()]);
-    } else {
-        args.extend(["--cfg".into(), "plugins_loading/enabled:false".into()]);
-    }
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let p = Proc::spawn_path(&zenohd_binary(), &args, dir, name);
+    let p = match zenohd_binary() {
+        Some(binary) => {
+            let listen = format!("listen/endpoints:[\"{endpoint}\"]");
+            let mut args: Vec<String> = vec!["--no-multicast-scouting".into(), "--cfg".into(), listen];
+            if let Some(c) = config {
+                args.extend(["-c".into(), c.display().to_string()]);
+            } else {
+                args.extend(["--cfg".into(), "plugins_loading/enabled:false".into()]);
+            }
+            let args: Vec<&str> = args.iter().map(String::as_str).collect();
+            Proc::spawn_path(&binary, &args, dir, name)
+        }
+        None => {
+            let mut args = vec!["router".to_string(), "--listen".into(), endpoint.into()];
+            if let Some(c) = config {
+                args.extend(["--zenoh-config".into(), c.display().to_string()]);
+            }
+            let args: Vec<&str> = args.iter().map(String::as_str).collect();
+            Proc::spawn("coordinator", &args, dir, name)
+        }
+    };
     let port: u16 = endpoint.rsplit(':').next().and_then(|p| p.parse().ok()).expect("endpoint with a port");
     let deadline = Instant::now() + Duration::from_secs(30);
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(Instant::now() < deadline, "zenohd did not listen on {endpoint}; log:\n{}", p.log_text());
+        assert!(Instant::now() < deadline, "the router did not listen on {endpoint}; log:\n{}", p.log_text());
         std::thread::sleep(Duration::from_millis(20));
     }
     p

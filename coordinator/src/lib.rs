@@ -50,6 +50,7 @@ pub mod config;
 pub mod dashboard;
 pub mod evaluator;
 pub mod files;
+pub mod hostile;
 pub mod jobs;
 pub mod latency_proxy;
 pub mod live;

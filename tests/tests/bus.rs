@@ -72,10 +72,12 @@ fn three_workers_one_killed_mid_generation_give_the_identical_front() {
     let direct = direct_front(&strs(&args), &dir.join("direct"));
     assert_eq!(front_csv(&dir.join("bus")), direct);
     let transport = &front_json(&dir.join("bus"))["transport"];
-    // Its candidates went to the others: re-queued when its death was confirmed, or, held by a
-    // worker still new to the run, copied to a proven one before that.
+    // Its candidates went to the others: re-queued when its death was confirmed or its lease's
+    // deadline passed (whichever came first), or, held by a worker still new to the run, copied
+    // to a proven one before that.
     let count = |k: &str| transport[k].as_u64().unwrap();
-    assert!(count("requeued_lost_worker") + count("copied_from_unproven") > 0, "{transport}");
+    let moved = count("requeued_lost_worker") + count("requeued_deadline") + count("copied_from_unproven");
+    assert!(moved > 0, "{transport}");
     assert_eq!(transport["results"].as_u64().unwrap(), 24 * 6, "every candidate recorded once: {transport}");
     for (i, mut w) in workers.into_iter().enumerate() {
         if i != 1 {

@@ -87,17 +87,19 @@ impl Client {
         })
     }
 
+    /// A run of this client's own: its coordinator token (what the rival may do); its id and
+    /// the token.
+    fn own_run(&self, owner: &str) -> (String, impl Sized + use<>) {
+        let own = protocol::identity::run_id(owner, &fake_run_key().public());
+        let token = self.rt.block_on(async { self.session.liveliness().declare_token(keys::coordinator(&own)).await });
+        (own, token.unwrap())
+    }
+
     /// Declares the real run's own keys as another coordinator would to take it over: a pull and
-    /// a meta queryable that answer with forgeries, its coordinator token, a forged status; and a
-    /// run of its own (allowed), whose id it returns with what it declared.
-    fn take_over(&self, real_run: &str) -> (String, impl Sized) {
-        let own = protocol::identity::run_id("rival", &fake_run_key().public());
+    /// a meta queryable that answer with forgeries, its coordinator token, a forged status.
+    fn take_over(&self, real_run: &str) -> impl Sized + use<> {
         self.rt.block_on(async {
             let s = &self.session;
-            let own_token = s.liveliness().declare_token(keys::coordinator(&own)).await.unwrap();
-            if std::env::var("SKIP_ATTACK").is_ok() {
-                return (own.clone(), (Vec::new(), None, own_token));
-            }
             let mut kept = Vec::new();
             for key in [keys::pull(real_run), keys::meta(real_run)] {
                 let queryable = s.declare_queryable(key).complete(true).await.unwrap();
@@ -109,7 +111,7 @@ impl Client {
             }
             let real_token = s.liveliness().declare_token(keys::coordinator(real_run)).await.unwrap();
             s.put(keys::status(real_run), r#"{"forged": true, "finished": true}"#).await.unwrap();
-            (own.clone(), (kept, Some(real_token), own_token))
+            (kept, real_token)
         })
     }
 
@@ -199,14 +201,13 @@ fn secured_run(
     });
     assert_eq!(meta, Some(true), "the observer got the run's meta");
     let _fake = impostor.impersonate_a_coordinator(&real);
-    // The rival coordinator tries to take the real run over: its credentials cover its own runs only.
+    // The rival coordinator runs a run of its own, and from a second session tries to take the
+    // real run over: its credentials cover its own runs only.
     let rival = Client::connect(endpoint, Some(&role("rival"))).expect("the rival connects");
-    let (rivals_own, _taken) = rival.take_over(&real);
+    let (rivals_own, _own) = rival.own_run("rival");
+    let rival_attack = Client::connect(endpoint, Some(&role("rival"))).expect("the rival connects");
+    let _taken = rival_attack.take_over(&real);
     std::thread::sleep(Duration::from_millis(300));
-    for _ in 0..6 {
-        eprintln!("DEBUG rival sees {:?}, observer sees {:?}, own {rivals_own}", rival.runs(), observer.runs());
-        std::thread::sleep(Duration::from_millis(500));
-    }
     let metas = observer.ask(&keys::meta(&real));
     assert_eq!(metas.len(), 1, "only the run's own meta answers: {} answers", metas.len());
     assert!(protocol::open_meta(&real, &metas[0]).is_ok(), "the meta is the run's own");
@@ -323,41 +324,5 @@ fn the_shipped_router_configurations_grant_the_same_roles_and_the_protocols_mess
             config.get_json("transport/link/rx/max_message_size").unwrap(),
             protocol::ZENOH_MAX_MESSAGE_BYTES.to_string()
         );
-    }
-}
-
-#[test]
-fn debug_rival_alone() {
-    let dir = scratch("roles-debug");
-    let secrets = make_secrets(&dir);
-    let router_config = secrets.join("local/router-usrpwd.json5");
-    let role = |r: &str| secrets.join(format!("{r}-usrpwd.json5"));
-    let endpoint = endpoint(free_port());
-    let _router = zenohd(&endpoint, Some(&router_config), &dir, "zenohd");
-    let observer = Client::connect(&endpoint, Some(&role("observer"))).unwrap();
-    let _statuses =
-        observer.rt.block_on(async { observer.session.declare_subscriber("suspension-opt/*/status").await }).unwrap();
-    let impostor = Client::connect(&endpoint, Some(&role("worker"))).unwrap();
-    let out = dir.join("bus");
-    let cc = role("coordinator");
-    let mut args = vec!["run", "--connect", &endpoint, "--zenoh-config", cc.to_str().unwrap(), "--out", out.to_str().unwrap()];
-    args.extend(BNH);
-    let _coordinator = Proc::spawn("coordinator", &args, &dir, "coordinator");
-    let real = impostor.wait_for_a_run();
-    eprintln!("DEBUG real {real}");
-    let _fake = impostor.impersonate_a_coordinator(&real);
-    let mut keep = Vec::new();
-    for who in ["rival", "coordinator"] {
-        let c = Client::connect(&endpoint, Some(&role(who))).unwrap();
-        let own = protocol::identity::run_id(who, &fake_run_key().public());
-        let t = c.rt.block_on(async { c.session.liveliness().declare_token(keys::coordinator(&own)).await.unwrap() });
-        let t2 = if std::env::var("DENIED_TOO").is_ok() && who == "rival" {
-            Some(c.rt.block_on(async { c.session.liveliness().declare_token(keys::coordinator(&real)).await.unwrap() }))
-        } else {
-            None
-        };
-        std::thread::sleep(Duration::from_millis(500));
-        eprintln!("DEBUG {who}: observer sees {:?}", observer.runs());
-        keep.push((c, t, t2));
     }
 }

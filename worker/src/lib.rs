@@ -333,7 +333,11 @@ impl Adapter {
 }
 
 /// Evaluates a lease on `threads` threads with the engine `--direct` uses; results in lease order.
-async fn evaluate(problem: Arc<dyn Problem>, items: Vec<protocol::WorkItem>, threads: usize) -> Vec<protocol::ResultItem> {
+async fn evaluate(
+    problem: Arc<dyn Problem>,
+    items: Vec<protocol::WorkItem>,
+    threads: usize,
+) -> Vec<protocol::ResultItem> {
     tokio::task::spawn_blocking(move || {
         let xs: Vec<Vec<f64>> = items.iter().map(|w| w.x.clone()).collect();
         let evaluations = common::parallel::evaluate_in_parallel(problem.as_ref(), &xs, threads);

@@ -6,7 +6,7 @@ mod support;
 use std::time::Duration;
 
 use common::problems::{Evaluation, Scores};
-use dispatcher::{Action, DispatchSettings, Event, Source};
+use dispatcher::{DispatchSettings, Event, Source};
 use protocol::{BadRequest, LeaseId, Refusal, Reply, ResultBatch, ResultItem, WorkItem, limits};
 use support::*;
 

@@ -118,17 +118,20 @@ impl ZenohEvaluator {
         let (commands, command_rx) = mpsc::unbounded_channel();
         let (results_tx, results) = mpsc::unbounded_channel();
         let digest = protocol::problem_digest(&problem);
-        let meta =
-            protocol::encode(&protocol::meta_message(&identity, &RunMeta { run: run.clone(), problem_digest: digest, problem }));
+        let meta = protocol::encode(&protocol::meta_message(
+            &identity,
+            &RunMeta { run: run.clone(), problem_digest: digest, problem },
+        ));
         let client_of_router = settings.client_of_router;
         let machine = Dispatcher::new(run.clone(), digest, shape, settings, rand::make_rng());
         let (token, meta_task, dispatcher, live, live_task) = runtime.block_on(async {
             let zerr = |e: zenoh::Error| anyhow::anyhow!("{e}");
-            // Bounded: a query holds its payload (at most the protocol's message limit).
+            // Bounded: a query holds its payload (at most the protocol's message limit), so 32
+            // waiting are at most 8 MB; Zenoh holds back the rest while the loop catches up.
             let pulls = session
                 .declare_queryable(keys::pull(&run))
                 .complete(true)
-                .with(zenoh::handlers::FifoChannel::new(256))
+                .with(zenoh::handlers::FifoChannel::new(32))
                 .await
                 .map_err(zerr)?;
             let meta_queryable = session.declare_queryable(keys::meta(&run)).complete(true).await.map_err(zerr)?;

@@ -36,6 +36,9 @@ enum Part {
     Fleet,
     /// Quality of `--pipeline N` against the default mode at equal evaluations; not part of `all`.
     Pipeline,
+    /// Each attack of `coordinator::hostile` against an honest run behind a router: slowdown and
+    /// peak memory; not part of `all` (about a minute).
+    Hostile,
     All,
 }
 
@@ -188,6 +191,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.part == Part::Pipeline {
         super::bench_pipeline::bench_pipeline()?;
     }
+    if args.part == Part::Hostile {
+        super::bench_hostile::bench_hostile()?;
+    }
     Ok(())
 }
 
@@ -211,7 +217,8 @@ fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f
     let run = identity::run_id("bench", &Identity::from_seed(&[1; 32]).public());
     let mut times = Vec::new();
     for _ in 0..repeat.max(1) {
-        let mut d = Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
+        let mut d =
+            Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
         let keys: Vec<Identity> = (0..workers).map(|i| Identity::from_seed(&seed_of(i))).collect();
@@ -306,7 +313,8 @@ fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
     let run = identity::run_id("bench", &Identity::from_seed(&[1; 32]).public());
     let (mut tokens, mut ticks) = (Vec::new(), Vec::new());
     for _ in 0..repeat.max(1) {
-        let mut d = Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
+        let mut d =
+            Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
         let items = (0..100).map(|i| WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
@@ -332,7 +340,8 @@ fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
         let newcomers = 1_000;
         let start = Instant::now();
         for i in 0..newcomers {
-            let name = identity::worker_name(&format!("newcomer-{i}"), &Identity::from_seed(&seed_of(cap + i)).public());
+            let name =
+                identity::worker_name(&format!("newcomer-{i}"), &Identity::from_seed(&seed_of(cap + i)).public());
             d.handle(now, Event::WorkerAppeared { name }, &mut out);
             out.clear();
         }

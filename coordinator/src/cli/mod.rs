@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_fleet;
+mod bench_hostile;
 mod bench_pipeline;
 mod dashboard;
 mod router;

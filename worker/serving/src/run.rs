@@ -246,9 +246,15 @@ impl Run {
                     self.ended = Some(End::Refused(format!("the coordinator sent a lease out of bounds: {e}")));
                     return;
                 }
-                // A lease seen before, or one beyond what may be at hand, is not taken (its
-                // candidates come back to the coordinator with its deadline).
-                if recent.contains(&lease) || self.at_hand() >= s.max_leases_at_hand {
+                // A lease seen before, one beyond what may be at hand, or one it did not ask for
+                // (a pull that only delivered, or a turn that is ending: a coordinator that
+                // attaches work to every answer must not keep a worker from other runs) is not
+                // taken; its candidates come back to the coordinator with its deadline.
+                if recent.contains(&lease)
+                    || self.at_hand() >= s.max_leases_at_hand
+                    || !sent.wants_work
+                    || self.leaving.is_some()
+                {
                     return;
                 }
                 recent.push_back(lease);
@@ -260,9 +266,13 @@ impl Run {
                 self.n_leases += 1;
                 let (run, n) = (&self.id, items.len());
                 if self.n_leases == 1 {
-                    self.notes.push(LogLine { level: Level::Info, text: format!("run {run}: first lease, {n} candidates") });
+                    self.notes
+                        .push(LogLine { level: Level::Info, text: format!("run {run}: first lease, {n} candidates") });
                 }
-                self.notes.push(LogLine { level: Level::Debug, text: format!("run {run}: lease received: {lease}, {n} candidates") });
+                self.notes.push(LogLine {
+                    level: Level::Debug,
+                    text: format!("run {run}: lease received: {lease}, {n} candidates"),
+                });
                 self.queued.push_back((lease, items));
             }
             Reply::Wait { retry_after_ms } => {

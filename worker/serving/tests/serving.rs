@@ -171,3 +171,38 @@ fn done_ends_the_run_and_once_stops_the_worker() {
     assert_eq!(h.actions.last(), Some(&Action::Stop(Stopped::RunEnded)));
     assert!(h.s.is_stopped());
 }
+
+#[test]
+fn a_coordinator_that_attaches_work_to_every_answer_cannot_keep_the_worker_from_other_runs() {
+    let s = ServingSettings::default();
+    let mut h = Harness::new(s.clone(), None, false);
+    h.join(&run_id(1));
+    h.handle(Event::RunsFound(vec![run_id(1), run_id(2)]));
+    h.handle(Event::Probed(vec![(run_id(2), Probe::Servable)]));
+    let (mut lease, mut seen, mut answered) = (100u128, 0, std::collections::HashSet::new());
+    let mut left = false;
+    for _ in 0..200 {
+        // Every pull, delivery-only or not, gets a fresh lease; every lease is evaluated at once.
+        for p in h.pulls() {
+            if p.run == run_id(1) && answered.insert(p.counter) {
+                lease += 1;
+                h.answer(&p, Harness::lease(lease, 2));
+            }
+        }
+        let new: Vec<Action> = h.actions[seen..].to_vec();
+        seen = h.actions.len();
+        for a in new {
+            match a {
+                Action::Evaluate { lease, items } => {
+                    h.handle(Event::Evaluated { lease, results: results_of(&items), seconds: 0.001 });
+                }
+                Action::Leave(run) if run == run_id(1) => left = true,
+                _ => {}
+            }
+        }
+        h.advance(ms(100));
+    }
+    assert!(left, "the worker never left the run that hands out endless work");
+    let unasked = h.pulls().iter().filter(|p| !p.wants_work).count();
+    assert!(unasked > 0, "no delivery-only pull was sent, so nothing was tested");
+}
