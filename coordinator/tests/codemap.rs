@@ -29,28 +29,22 @@ fn the_codemap_names_every_source_file() {
         sources(&root.join(top), &mut files);
     }
     assert!(files.len() > 50, "found only {} files", files.len());
-    let named = |token: &str| map.contains(&format!("`{token}`"));
+    // Every `quoted` token of the map; a file is named by a token that ends its path.
+    let tokens: Vec<&str> = map.split('`').skip(1).step_by(2).collect();
+    let names_path = |path: &str| tokens.iter().any(|t| path == *t || path.ends_with(&format!("/{t}")));
     let mut missing = Vec::new();
     for file in &files {
         let relative = file.strip_prefix(&root).unwrap().to_string_lossy().replace('\\', "/");
         let name = file.file_name().unwrap().to_string_lossy().to_string();
-        let parent = file.parent().and_then(|p| p.file_name()).map(|p| p.to_string_lossy().to_string());
         let ok = match name.as_str() {
+            // A module or crate root is named by its folder (`dashboard/`, `serving/`): the folder
+            // itself, or for a crate's src/ or tests/ root, the crate's folder.
             "mod.rs" | "lib.rs" | "main.rs" => {
-                let parent = parent.unwrap_or_default();
-                // A crate's root is named by the crate folder (`serving/`), its src/ one level up.
-                let folder = if parent == "src" || parent == "tests" {
-                    file.parent()
-                        .and_then(|p| p.parent())
-                        .and_then(|p| p.file_name())
-                        .map(|p| p.to_string_lossy().to_string())
-                        .unwrap_or_default()
-                } else {
-                    parent.clone()
-                };
-                named(&format!("{parent}/{name}")) || named(&format!("{folder}/"))
+                let dir = relative.rsplit_once('/').map_or("", |(d, _)| d);
+                let crate_dir = dir.strip_suffix("/src").or_else(|| dir.strip_suffix("/tests")).unwrap_or(dir);
+                names_path(&relative) || names_path(&format!("{dir}/")) || names_path(&format!("{crate_dir}/"))
             }
-            _ => named(&name) || named(&relative),
+            _ => names_path(&relative),
         };
         if !ok {
             missing.push(relative);

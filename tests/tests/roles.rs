@@ -265,7 +265,8 @@ fn without_access_control_a_worker_could_announce_a_run() {
 fn user_password_roles_refuse_a_worker_acting_as_a_coordinator() {
     let dir = scratch("roles-usrpwd");
     let secrets = make_secrets(&dir);
-    let router_config = shipped_config("router-usrpwd.json5", &secrets, &dir);
+    // The router configuration make-secrets.sh wrote: the shipped one with a block per owner.
+    let router_config = secrets.join("local/router-usrpwd.json5");
     let role = |r: &str| secrets.join(format!("{r}-usrpwd.json5"));
     let wrong = dir.join("wrong.json5");
     std::fs::write(&wrong, r#"{ transport: { auth: { usrpwd: { user: "worker", password: "guessed" } } } }"#).unwrap();
@@ -277,7 +278,7 @@ fn user_password_roles_refuse_a_worker_acting_as_a_coordinator() {
 fn mutual_tls_authenticates_clients_and_its_roles_refuse_a_worker_acting_as_a_coordinator() {
     let dir = scratch("roles-mtls");
     let secrets = make_secrets(&dir);
-    let router_config = shipped_config("router-mtls.json5", &secrets, &dir);
+    let router_config = secrets.join("local/router-mtls.json5");
     // Each client as a container sees it: /run/secrets holds ca.crt and its role's client.crt/key.
     let role = |r: &str| {
         let mount = dir.join(format!("mount-{r}"));
