@@ -19,7 +19,7 @@ use crate::jobs::jobs;
 use crate::live::{FrontContext, FrontPublisher, evaluation_budget};
 use crate::progress::Progress;
 use crate::report::{files::write_results, write_report};
-use crate::run::{RunState, optimise_from};
+use crate::run::{HistoryRow, RunState, optimise_from};
 use crate::tap::Tap;
 use crate::transport::make_evaluator;
 
@@ -46,6 +46,8 @@ pub struct StudyHooks<'a> {
     pub quiet: bool,
     /// The feed of a dashboard in this process that shows the study's runs, if any.
     pub tap: Option<Tap>,
+    /// Told each job's label and history row after every generation (the Python package's progress).
+    pub observer: Option<&'a dyn Fn(&str, &HistoryRow)>,
 }
 
 /// Runs (or resumes) a study and writes everything into the output directory, stopping after the
@@ -92,6 +94,9 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHo
         let outcome = optimise_from(state, evaluator.as_mut(), &mut |s, ev| {
             progress.update(s, ev.workers(), generations);
             let row = s.history.last().expect("a generation was recorded");
+            if let Some(observe) = hooks.observer {
+                observe(&job.label(&problem.id()), row);
+            }
             ev.publish_status(&json!({
                 "problem": problem.id(),
                 "generation": row.generation,

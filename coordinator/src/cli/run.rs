@@ -234,7 +234,7 @@ pub fn run(args: RunArgs, stop: &AtomicBool) -> Result<Outcome> {
         Ok(tap)
     });
     let tap = tap.transpose()?;
-    run_study(&config, None, &StudyHooks { stop, quiet: args.quiet, tap }).map(outcome)
+    run_study(&config, None, &StudyHooks { stop, quiet: args.quiet, tap, observer: None }).map(outcome)
 }
 
 #[derive(Args, Debug)]
@@ -274,5 +274,5 @@ pub fn resume(args: ResumeArgs, stop: &AtomicBool) -> Result<Outcome> {
             checkpoint.state.optimizer.generation()
         );
     }
-    run_study(&config, Some(checkpoint), &StudyHooks { stop, quiet: args.quiet, tap: None }).map(outcome)
+    run_study(&config, Some(checkpoint), &StudyHooks { stop, quiet: args.quiet, tap: None, observer: None }).map(outcome)
 }
