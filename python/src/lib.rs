@@ -99,6 +99,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model::design_space, m)?)?;
     m.add_function(wrap_pyfunction!(model::describe, m)?)?;
     m.add_function(wrap_pyfunction!(model::evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(model::_time_kernel, m)?)?;
     m.add_function(wrap_pyfunction!(optimize, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
     // The binaries' rule: SUSPENSION_SIMD forces a kernel variant; one the CPU lacks is refused.

@@ -223,3 +223,29 @@ pub fn evaluate<'py>(
         Ok((PyArray2::from_owned_array(py, f), PyArray2::from_owned_array(py, g)))
     })
 }
+
+/// Seconds of each of `repeats` calls of the engine `evaluate` runs on, from Rust, on the rows of
+/// `x` (already checked and copied): the Rust side of `bench.py`'s overhead and throughput.
+#[pyfunction]
+#[pyo3(signature = (kind, x, threads, repeats))]
+pub fn _time_kernel(
+    py: Python<'_>,
+    kind: &str,
+    x: PyReadonlyArray2<'_, f64>,
+    threads: usize,
+    repeats: usize,
+) -> PyResult<Vec<f64>> {
+    no_panic("_time_kernel", || {
+        let problem = problem(kind, &ScenarioArgs::default()).map_err(bad_input)?;
+        let rows = checked_rows(x.as_array(), &problem.variable_names(), &problem.bounds()).map_err(value_error)?;
+        Ok(py.detach(|| {
+            (0..repeats)
+                .map(|_| {
+                    let started = Instant::now();
+                    std::hint::black_box(evaluate_in_parallel(problem.as_ref(), &rows, threads.max(1)));
+                    started.elapsed().as_secs_f64()
+                })
+                .collect()
+        }))
+    })
+}
