@@ -4,7 +4,7 @@
 //! # Layout
 //! - [`model`]: `simulate` (as `coordinator simulate`), `design_space`, `describe`, `evaluate`
 //!   (a batch as the optimizer scores it, on every thread, with the GIL released).
-//! - [`optimize`]: the study of `coordinator run`, on its own thread; progress and Ctrl-C.
+//! - [`study`]: the study of `coordinator run`, on its own thread; progress and Ctrl-C.
 //! - [`scenario`]: the scenario keywords laid over a configuration by the CLI's flags.
 //! - [`chunks`]: how a long `evaluate` is cut so that Ctrl-C is answered.
 //! - [`cache`]: the last few problems and prepared scenarios.
@@ -14,7 +14,7 @@ mod cache;
 mod chunks;
 mod errors;
 mod model;
-mod optimize;
+mod study;
 mod scenario;
 
 use std::collections::BTreeMap;
@@ -23,7 +23,7 @@ use std::path::PathBuf;
 use pyo3::prelude::*;
 
 use errors::{bad_input, no_panic};
-use optimize::{BaseConfig, OptimizeArgs};
+use study::{BaseConfig, OptimizeArgs};
 use scenario::ScenarioArgs;
 
 /// Runs a study as `coordinator run` does, writing its files into `out`; returns whether it was
@@ -83,7 +83,7 @@ fn optimize(
             plots,
             scenario: ScenarioArgs { road, speed_mps, t_end_s, dt_s, integrator, vehicle, layout },
         };
-        optimize::run(py, &args, on_event)
+        study::run(py, &args, on_event)
     })
 }
 

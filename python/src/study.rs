@@ -4,7 +4,7 @@
 //! stopped), a second raises `KeyboardInterrupt` at once.
 
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::Duration;
@@ -156,11 +156,12 @@ pub fn run(py: Python<'_>, args: &OptimizeArgs, on_event: Option<Bound<'_, PyAny
     let config = effective_config(args).map_err(bad_input)?;
     let generations = config.optimizer.generations;
     let stop = Arc::new(AtomicBool::new(false));
-    let events = start(config, stop.clone());
+    // In a mutex: the receiver is not Sync, and the wait runs on this thread with the GIL released.
+    let events = Mutex::new(start(config, stop.clone()));
     let mut callback_error: Option<PyErr> = None;
     let mut interrupted = false;
     let end = loop {
-        match py.detach(|| events.recv_timeout(POLL)) {
+        match py.detach(|| events.lock().unwrap_or_else(|p| p.into_inner()).recv_timeout(POLL)) {
             Ok(Event::Generation { label, row }) => {
                 if let (Some(callback), None) = (&on_event, &callback_error) {
                     let payload = pyo3::types::PyDict::new(py);
