@@ -160,6 +160,8 @@ pub fn run(py: Python<'_>, args: &OptimizeArgs, on_event: Option<Bound<'_, PyAny
     let events = Mutex::new(start(config, stop.clone()));
     let mut callback_error: Option<PyErr> = None;
     let mut interrupted = false;
+    // A KeyboardInterrupt raised inside the callback (Python checks signals as it runs it).
+    let mut signal: Option<PyErr> = None;
     let end = loop {
         match py.detach(|| events.lock().unwrap_or_else(|p| p.into_inner()).recv_timeout(POLL)) {
             Ok(Event::Generation { label, row }) => {
@@ -173,9 +175,14 @@ pub fn run(py: Python<'_>, args: &OptimizeArgs, on_event: Option<Bound<'_, PyAny
                     payload.set_item("n_feasible", row.n_feasible)?;
                     payload.set_item("elapsed_s", row.elapsed_s)?;
                     if let Err(e) = callback.call1(("generation", payload)) {
-                        // The study ends after this generation; the error is raised then.
-                        stop.store(true, Ordering::SeqCst);
-                        callback_error = Some(e);
+                        if e.is_instance_of::<PyKeyboardInterrupt>(py) {
+                            // Ctrl-C seen by Python while it ran the callback: handled below.
+                            signal = Some(e);
+                        } else {
+                            // The study ends after this generation; the error is raised then.
+                            stop.store(true, Ordering::SeqCst);
+                            callback_error = Some(e);
+                        }
                     }
                 }
             }
@@ -183,7 +190,7 @@ pub fn run(py: Python<'_>, args: &OptimizeArgs, on_event: Option<Bound<'_, PyAny
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break Err(anyhow::anyhow!("the study's thread ended without a word")),
         }
-        if let Err(e) = py.check_signals() {
+        if let Some(e) = signal.take().or_else(|| py.check_signals().err()) {
             if !e.is_instance_of::<PyKeyboardInterrupt>(py) || interrupted {
                 // A second Ctrl-C: the study's thread stops after its generation, unwaited for.
                 return Err(e);

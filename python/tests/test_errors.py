@@ -65,7 +65,7 @@ def test_unknown_kinds_roads_integrators_layouts_and_vehicle_keys_are_named():
         (lambda: so.evaluate("sporty", X()), "unknown suspension `sporty`"),
         (lambda: so.design_space("sporty"), "unknown suspension `sporty`"),
         (lambda: so.simulate("passive", design, road="R9"), "unknown road preset `R9`"),
-        (lambda: so.evaluate("passive", X(), road="iso8608:Z"), "iso8608"),
+        (lambda: so.evaluate("passive", X(), road="iso8608:Z"), "road class `Z` is not an ISO 8608 class"),
         (lambda: so.simulate("passive", design, road="missing/road.toml"), "cannot read road file"),
         (lambda: so.simulate("passive", design, integrator="euler"), "unknown integrator `euler`"),
         (lambda: so.evaluate("semi-active", X("semi-active"), integrator="exact"), "needs a linear law"),
