@@ -149,7 +149,8 @@ def test_ctrl_c_stops_optimize_after_the_current_generation_with_its_front(tmp_p
         timer.cancel()
     assert result.interrupted
     assert 1 < result.generations < 100_000
-    assert len(result.X) > 0 and len(result.history) == result.generations
+    # The history holds the generations that survived; the front is the last one's.
+    assert len(result.X) > 0 and result.history["evaluations"][-1] == result.evaluations == 40 * len(result.history)
     # What it wrote says so too, and reads back the same.
     again = so.load(tmp_path)
     assert again.interrupted and np.array_equal(again.X, result.X)
