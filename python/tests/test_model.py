@@ -110,13 +110,11 @@ def test_evaluate_takes_any_float_array_like_and_an_empty_batch():
     assert F0.shape == (0, 2) and G0.shape == (0, 2)
 
 
-def test_an_unstable_design_is_nan_and_infeasible_and_leaves_its_batch_alone():
+def test_a_simulation_that_does_not_stay_finite_is_nan_and_infeasible():
     X = random_designs("passive", 9, seed=2)
     good, _ = so.evaluate("passive", X)
-    # A heavy seat on springs near zero: the time step cannot follow it (rk4 at a coarse dt).
-    F, G = so.evaluate("passive", X, dt_s=0.05, t_end_s=5.0)
-    assert F.shape == (9, 2)
-    assert np.isnan(F).any() or np.isfinite(F).all()
-    assert np.all(np.isnan(F).any(axis=1) == np.isinf(G).any(axis=1))
+    # RK4 at dt = 0.1 s cannot follow the 10 Hz wheel hop: over 30 s every design overflows.
+    F, G = so.evaluate("passive", X, dt_s=0.1, t_end_s=30.0)
+    assert np.isnan(F).all() and np.isposinf(G).all()
     again, _ = so.evaluate("passive", X)
-    assert np.array_equal(good, again)
+    assert np.array_equal(good, again) and np.isfinite(good).all()
