@@ -14,8 +14,8 @@ mod cache;
 mod chunks;
 mod errors;
 mod model;
-mod study;
 mod scenario;
+mod study;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -23,8 +23,8 @@ use std::path::PathBuf;
 use pyo3::prelude::*;
 
 use errors::{bad_input, no_panic};
-use study::{BaseConfig, OptimizeArgs};
 use scenario::ScenarioArgs;
+use study::{BaseConfig, OptimizeArgs};
 
 /// Runs a study as `coordinator run` does, writing its files into `out`; returns whether it was
 /// stopped early (Ctrl-C or a failing callback).
@@ -103,8 +103,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(optimize, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
     // The binaries' rule: SUSPENSION_SIMD forces a kernel variant; one the CPU lacks is refused.
-    let variant = common::simulate::cpu::choose(std::env::var("SUSPENSION_SIMD").ok().as_deref())
-        .map_err(errors::value_error)?;
+    let variant =
+        common::simulate::cpu::choose(std::env::var("SUSPENSION_SIMD").ok().as_deref()).map_err(errors::value_error)?;
     m.add("SIMD", variant.name())?;
     Ok(())
 }

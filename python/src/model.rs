@@ -40,7 +40,8 @@ pub fn design_space(kind: &str, layout: &str) -> PyResult<Vec<(String, f64, f64)
     no_panic("design_space", || {
         let scenario = ScenarioArgs { layout: Some(layout.to_string()), ..ScenarioArgs::default() };
         let config = scenario.config().map_err(bad_input)?;
-        let space = DesignSpace::new(parse_kind(kind).map_err(bad_input)?, &config.design_space).map_err(value_error)?;
+        let space =
+            DesignSpace::new(parse_kind(kind).map_err(bad_input)?, &config.design_space).map_err(value_error)?;
         Ok(space.variables().iter().map(|v| (v.name.clone(), v.lower, v.upper)).collect())
     })
 }

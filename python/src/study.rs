@@ -4,9 +4,9 @@
 //! stopped), a second raises `KeyboardInterrupt` at once.
 
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -188,7 +188,9 @@ pub fn run(py: Python<'_>, args: &OptimizeArgs, on_event: Option<Bound<'_, PyAny
             }
             Ok(Event::Done(end)) => break end,
             Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break Err(anyhow::anyhow!("the study's thread ended without a word")),
+            Err(RecvTimeoutError::Disconnected) => {
+                break Err(anyhow::anyhow!("the study's thread ended without a word"));
+            }
         }
         if let Some(e) = signal.take().or_else(|| py.check_signals().err()) {
             if !e.is_instance_of::<PyKeyboardInterrupt>(py) || interrupted {
