@@ -274,5 +274,6 @@ pub fn resume(args: ResumeArgs, stop: &AtomicBool) -> Result<Outcome> {
             checkpoint.state.optimizer.generation()
         );
     }
-    run_study(&config, Some(checkpoint), &StudyHooks { stop, quiet: args.quiet, tap: None, observer: None }).map(outcome)
+    run_study(&config, Some(checkpoint), &StudyHooks { stop, quiet: args.quiet, tap: None, observer: None })
+        .map(outcome)
 }
