@@ -29,6 +29,8 @@ step() {
 rm -rf "$venv"
 step "making the virtual environment $venv" python3 -m venv "$venv"
 step "installing ${requirements[*]}" "$venv/bin/pip" install "${requirements[@]}"
+# maturin's build backend runs `maturin` from PATH.
+export PATH="$venv/bin:$PATH"
 # The build backend is the pinned maturin just installed (no isolated build environment to fetch).
 step "building and installing the package" "$venv/bin/pip" install --no-build-isolation "$here"
 step "building coordinator and worker" cargo build --release --manifest-path "$repo/Cargo.toml" \
