@@ -46,6 +46,9 @@ pub fn design_space(kind: &str, layout: &str) -> PyResult<Vec<(String, f64, f64)
     })
 }
 
+/// A problem's variable names, bounds, objective names and constraint names.
+type Description = (Vec<String>, Vec<(f64, f64)>, Vec<String>, Vec<String>);
+
 /// Names of the variables, objectives and constraints, and the bounds, of `kind`'s problem.
 #[pyfunction]
 #[pyo3(signature = (kind, road, speed_mps, t_end_s, dt_s, integrator, vehicle, layout))]
@@ -59,7 +62,7 @@ pub fn describe(
     integrator: Option<String>,
     vehicle: Option<std::collections::BTreeMap<String, f64>>,
     layout: Option<String>,
-) -> PyResult<(Vec<String>, Vec<(f64, f64)>, Vec<String>, Vec<String>)> {
+) -> PyResult<Description> {
     no_panic("describe", || {
         let scenario = ScenarioArgs { road, speed_mps, t_end_s, dt_s, integrator, vehicle, layout };
         let p = problem(kind, &scenario).map_err(bad_input)?;
