@@ -23,10 +23,15 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
+import sys
 
-import suspension_opt as so
-from suspension_opt import _native
+# The installed package, not the source folder beside this script (which lacks the extension).
+sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np  # noqa: E402
+
+import suspension_opt as so  # noqa: E402
+from suspension_opt import _native  # noqa: E402
 
 KIND = "passive"
 
