@@ -7,8 +7,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use serde_json::json;
-
 use common::problems::Problem;
 
 use crate::bus::ProblemShape;
@@ -16,6 +14,7 @@ use crate::checkpoint::{self, Checkpoint};
 use crate::config::RunConfig;
 use crate::files::write_atomically;
 use crate::jobs::jobs;
+use crate::live::messages::StatusMessage;
 use crate::live::{FrontContext, FrontPublisher, evaluation_budget};
 use crate::progress::Progress;
 use crate::report::{files::write_results, write_report};
@@ -92,24 +91,29 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHo
         let outcome = optimise_from(state, evaluator.as_mut(), &mut |s, ev| {
             progress.update(s, ev.workers(), generations);
             let row = s.history.last().expect("a generation was recorded");
-            ev.publish_status(&json!({
-                "problem": problem.id(),
-                "generation": row.generation,
-                "generations": generations,
-                "evaluations": row.evaluations,
-                "evaluations_per_s": row.evaluations as f64 / row.elapsed_s.max(1e-9),
-                "hypervolume": row.hypervolume,
-                "n_feasible": row.n_feasible,
-                "workers": ev.workers(),
-                "elapsed_s": row.elapsed_s,
-                "finished": s.optimizer.is_finished(),
-                "study": study,
-                "job": j,
-                "jobs": jobs.len(),
-                "label": job.label(&problem.id()),
-                "evaluation_budget": evaluation_budget(&config.optimizer),
-                "failed": s.optimizer.failures().values().sum::<u64>(),
-            }));
+            let status = StatusMessage {
+                problem: problem.id(),
+                generation: u64::from(row.generation),
+                generations: u64::from(generations),
+                evaluations: row.evaluations as u64,
+                evaluations_per_s: row.evaluations as f64 / row.elapsed_s.max(1e-9),
+                hypervolume: row.hypervolume,
+                n_feasible: row.n_feasible as u64,
+                workers: ev.workers().map(|w| w as u64),
+                elapsed_s: row.elapsed_s,
+                finished: s.optimizer.is_finished(),
+                // The bus adds these three: its watchdog, its counters, its sequence.
+                stalled: false,
+                study: Some(study.clone()),
+                job: Some(j as u64),
+                jobs: Some(jobs.len() as u64),
+                label: Some(job.label(&problem.id())),
+                evaluation_budget: Some(evaluation_budget(&config.optimizer)),
+                failed: Some(s.optimizer.failures().values().sum::<u64>()),
+                seq: None,
+                bus: None,
+            };
+            ev.publish_status(&serde_json::to_value(&status).expect("a status is JSON"));
             let last = s.optimizer.is_finished() || stop.load(Ordering::SeqCst);
             front.after_generation(started.elapsed().as_secs_f64(), s, last, &mut |f| ev.publish_front(f));
             if let Some(dir) = &config.output.checkpoint {

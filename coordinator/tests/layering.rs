@@ -186,7 +186,14 @@ fn pure_code_reads_no_clock_no_environment_and_no_os_randomness() {
     let sources: Vec<String> = PURE_CRATES.iter().map(|c| format!("{c}/src")).collect();
     let mut places: Vec<&str> = sources.iter().map(String::as_str).collect();
     // What live viewers are shown is decided without I/O: time is an argument.
-    places.extend(["coordinator/src/dashboard/state.rs", "coordinator/src/bus/ledger.rs", "coordinator/src/live.rs"]);
+    places.extend([
+        "coordinator/src/dashboard/messages.rs",
+        "coordinator/src/dashboard/board.rs",
+        "coordinator/src/dashboard/places.rs",
+        "coordinator/src/dashboard/views.rs",
+        "coordinator/src/bus/ledger.rs",
+        "coordinator/src/live",
+    ]);
     // The one place a pure crate starts threads: a batch spread over cores, joined before it
     // returns. The diagnostic problem stands in for a costly simulator when deployments are
     // tested: it spends real time (busy or asleep) and may abort, by design.

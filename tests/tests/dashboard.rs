@@ -215,19 +215,30 @@ fn a_browser_sees_live_runs_their_workers_and_fronts() {
         "the killed run shown as lost",
     );
 
-    // Rubbish on the bus is counted, never shown.
-    let before = browser.eval("+document.getElementById('malformed').textContent").as_u64().unwrap();
+    // Rubbish on the bus is counted, never shown; a status forged on a real run's key (no seal
+    // of that run's key) is dropped as unverified, not shown as the run's.
+    let before = browser.eval("+document.getElementById('unverified').textContent").as_u64().unwrap();
     put_on_bus(port, "suspension-opt/open.0123456789abcdef0123456789abcdef/status", b"{not json");
     put_on_bus(
         port,
         "suspension-opt/open.0123456789abcdef0123456789abcdef/status",
         br#"{"problem":"<img src=x onerror=alert(1)>","generation":1,"generations":2,"evaluations":1,"evaluations_per_s":1,"hypervolume":0,"n_feasible":0,"workers":0,"elapsed_s":1,"finished":false}"#,
     );
+    put_on_bus(
+        port,
+        &format!("suspension-opt/{passive}/status"),
+        br#"{"problem":"forgedxyz","generation":1,"generations":2,"evaluations":1,"evaluations_per_s":1,"hypervolume":0,"n_feasible":0,"workers":0,"elapsed_s":1,"finished":false,"seq":999999}"#,
+    );
     browser.wait_for(
-        &format!("+document.getElementById('malformed').textContent >= {}", before + 2),
-        "document.getElementById('malformed').textContent",
+        &format!("+document.getElementById('unverified').textContent >= {}", before + 3),
+        "document.getElementById('unverified').textContent",
         LONG,
-        "two malformed statuses counted",
+        "three unsealed statuses counted as unverified",
+    );
+    assert_eq!(
+        browser.eval("document.body.innerText.includes('forgedxyz')"),
+        serde_json::Value::Bool(false),
+        "the forged status is not shown"
     );
     assert_eq!(browser.eval("document.querySelectorAll('img').length"), 0);
     assert_eq!(browser.eval("document.querySelectorAll('tr.run-row').length"), 5, "no run made of rubbish");

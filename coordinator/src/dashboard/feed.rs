@@ -1,6 +1,6 @@
 //! Where the dashboard's samples come from: the bus (coordinator tokens, every run's status and
 //! front keys; a run's meta and latest front asked for when it is new), or this process's tap.
-//! Only I/O here: what a sample means is [`super::state`]'s.
+//! Only I/O here: what a sample means is [`super::board`]'s.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -101,7 +101,7 @@ fn ask_for_wanted(session: &zenoh::Session, hub: &Arc<Hub>) {
 fn put(sample: &zenoh::sample::Sample) -> Sample {
     let payload = sample.payload();
     let bytes =
-        if payload.len() > super::state::MAX_FRONT_BYTES { Vec::new() } else { payload.to_bytes().into_owned() };
+        if payload.len() > super::messages::MAX_FRONT_BYTES { Vec::new() } else { payload.to_bytes().into_owned() };
     let attachment = sample.attachment().map(|a| a.to_bytes().into_owned());
     Sample::Put { key: sample.key_expr().as_str().to_string(), bytes, attachment }
 }

@@ -4,18 +4,29 @@
 //! waits for it nor sees it.
 //!
 //! # Layout
-//! - [`state`]: what is known of the runs, a pure bounded struct fed by samples; every message
-//!   from the bus checked before it is kept.
+//! - [`messages`]: one message from the bus believed or not: its seal opened against the run id,
+//!   then read through the run's own schema ([`crate::live::messages`]) and checked.
+//! - [`board`]: what is known of the runs, a pure bounded struct fed by samples.
+//! - [`places`]: who holds the board's 32 places when more runs want them.
+//! - [`views`]: what the page is shown of the board (a run as JSON, a front as CSV).
 //! - the in-process feed ([`crate::tap`]) hands this process's runs' messages over directly.
 //! - [`feed`]: the Zenoh feed: coordinator tokens, status and front keys, meta and front queries.
-//! - [`simulate`]: a clicked front member's time responses, simulated here.
-//! - [`server`]: the HTTP server (axum): the page, its events, the CSV and the simulation.
+//! - [`simulate`]: a clicked front member's time responses, simulated here, its cost checked first.
+//! - [`slots`]: the simulation slots: a few at once, one per run.
+//! - [`server`]: the HTTP server (axum on a bounded accept loop): the page, its events, the CSV
+//!   and the simulation.
 //! - `assets/`: the page (HTML, CSS, hand-written JavaScript drawing SVG), inside the binary.
 
+pub mod board;
 pub mod feed;
+pub mod messages;
+pub mod places;
+#[cfg(test)]
+mod published;
 pub mod server;
 pub mod simulate;
-pub mod state;
+pub mod slots;
+pub mod views;
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -26,7 +37,7 @@ use serde_json::{Value, json};
 use tokio::sync::watch;
 
 use crate::tap::Sample;
-use state::Board;
+use board::Board;
 
 /// How the dashboard reaches its runs, for the page's header.
 #[derive(Clone, Debug, Default)]
@@ -113,8 +124,9 @@ impl Hub {
                 "connected": connection.connected,
                 "description": connection.description,
                 "malformed": board.malformed,
+                "unverified": board.unverified,
                 "runs_refused": board.runs_refused,
-                "max_runs": state::MAX_RUNS,
+                "max_runs": board::MAX_RUNS,
             },
             "runs": runs,
             "removed": removed,

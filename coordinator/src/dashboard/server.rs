@@ -1,7 +1,10 @@
 //! The dashboard's HTTP server: the page and its files (inside the binary), the page's events
 //! (server-sent), a front as CSV, and a front member's time responses. Only GET; nothing here
 //! acts on a run. Every response forbids other origins' scripts, frames and sniffing; on a
-//! loopback address, requests naming another host (DNS rebinding) are refused.
+//! loopback address, requests naming another host (DNS rebinding) are refused. Connections are
+//! bounded ([`Limits`]): beyond [`MAX_CONNECTIONS`] a new one is closed at once, and one that
+//! sends no whole request head for [`IDLE_TIMEOUT`] (after it opens, or after its last response)
+//! is closed, so idle sockets cannot grow the dashboard's memory.
 
 use std::convert::Infallible;
 use std::future::Future;
@@ -17,10 +20,14 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use serde::Deserialize;
+use hyper_util::rt::{TokioIo, TokioTimer};
+use hyper_util::service::TowerToHyperService;
 use tokio::sync::Semaphore;
 
+use common::log_limit::{Level, LogLimiter, LogLine};
 use protocol;
 
+use super::slots::{NoSlot, Slots};
 use super::{Hub, Seen, simulate};
 
 const INDEX: &str = include_str!("assets/index.html");
@@ -29,11 +36,35 @@ const STYLE: &str = include_str!("assets/style.css");
 
 /// Updates are sent to a page at most this often (changes in between are coalesced).
 const UPDATE_PERIOD: Duration = Duration::from_millis(250);
-/// Simulations run at once; more wait (up to [`SIMULATION_WAIT`]).
+/// Simulations run at once (one per run at most); more wait (up to [`SIMULATION_WAIT`]).
 const SIMULATIONS: usize = 2;
 const SIMULATION_WAIT: Duration = Duration::from_secs(5);
+/// A simulation not done by then is answered as too slow (it keeps its slot until it ends; its
+/// cost was checked before it started, so it does end).
+const SIMULATION_TIMEOUT: Duration = Duration::from_secs(10);
 /// Pages followed at once (each holds one event stream).
 const MAX_PAGES: usize = 64;
+/// Event streams send a comment this often when nothing changed, so that a stream is never idle.
+const KEEP_ALIVE: Duration = Duration::from_secs(5);
+/// Connections served at once.
+pub const MAX_CONNECTIONS: usize = 256;
+/// A connection without a whole request head for this long is closed.
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Bytes a connection buffers at most (a larger request head is refused).
+const MAX_BUFFER_BYTES: usize = 16 << 10;
+
+/// What the server allows its connections.
+#[derive(Clone, Copy, Debug)]
+pub struct Limits {
+    pub connections: usize,
+    pub idle: Duration,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { connections: MAX_CONNECTIONS, idle: IDLE_TIMEOUT }
+    }
+}
 
 const POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; \
                       connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
@@ -62,7 +93,7 @@ pub fn is_loopback(addr: &SocketAddr) -> bool {
 #[derive(Clone)]
 struct App {
     hub: Arc<Hub>,
-    simulations: Arc<Semaphore>,
+    simulations: Slots,
     pages: Arc<Semaphore>,
     /// Only these host names are served (empty: any), against DNS rebinding.
     hosts: Arc<Vec<String>>,
@@ -74,6 +105,16 @@ pub async fn serve(
     hub: Arc<Hub>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<()> {
+    serve_with(listener, hub, Limits::default(), shutdown).await
+}
+
+/// [`serve`] with the connection limits `limits`.
+pub async fn serve_with(
+    listener: tokio::net::TcpListener,
+    hub: Arc<Hub>,
+    limits: Limits,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<()> {
     let local = listener.local_addr()?;
     let hosts = if is_loopback(&local) {
         vec!["127.0.0.1".into(), "localhost".into(), "[::1]".into(), local.ip().to_string()]
@@ -82,7 +123,7 @@ pub async fn serve(
     };
     let app = App {
         hub,
-        simulations: Arc::new(Semaphore::new(SIMULATIONS)),
+        simulations: Slots::new(SIMULATIONS),
         pages: Arc::new(Semaphore::new(MAX_PAGES)),
         hosts: Arc::new(hosts),
     };
@@ -98,8 +139,55 @@ pub async fn serve(
         .with_state(app);
     // Not a graceful shutdown: the pages' event streams never end by themselves.
     tokio::select! {
-        served = axum::serve(listener, router) => served.context("the dashboard's server"),
+        () = accept(listener, router, limits) => Ok(()),
         () = shutdown => Ok(()),
+    }
+}
+
+/// Writes the log lines due at `now`.
+fn flush(log: &mut LogLimiter, now: Duration, lines: &mut Vec<LogLine>) {
+    log.flush(now, lines);
+    for line in lines.drain(..) {
+        tracing::warn!("{}", line.text);
+    }
+}
+
+/// Accepts connections for ever, each served on a task of its own within `limits`.
+async fn accept(listener: tokio::net::TcpListener, router: axum::Router, limits: Limits) {
+    let open = Arc::new(Semaphore::new(limits.connections));
+    let mut log = LogLimiter::new(Duration::from_secs(10));
+    let started = std::time::Instant::now();
+    let mut lines = Vec::new();
+    loop {
+        let accepted = listener.accept().await;
+        let now = started.elapsed();
+        let stream = match accepted {
+            Ok((stream, _)) => stream,
+            Err(e) => {
+                // Out of file descriptors, say: the connections open go on; try again soon.
+                log.log(now, Level::Warn, "accept", || format!("dashboard: cannot accept: {e}"), &mut lines);
+                flush(&mut log, now, &mut lines);
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            }
+        };
+        let Ok(permit) = open.clone().try_acquire_owned() else {
+            let why = || format!("dashboard: {} connections open; closing new ones", limits.connections);
+            log.log(now, Level::Warn, "full", why, &mut lines);
+            flush(&mut log, now, &mut lines);
+            continue; // dropped: closed at once
+        };
+        flush(&mut log, now, &mut lines);
+        let _ = stream.set_nodelay(true);
+        let service = TowerToHyperService::new(router.clone());
+        tokio::spawn(async move {
+            let mut http = hyper::server::conn::http1::Builder::new();
+            // The head's timer runs from when the connection waits for a request: idle or slow
+            // clients are closed alike.
+            http.timer(TokioTimer::new()).header_read_timeout(limits.idle).max_buf_size(MAX_BUFFER_BYTES);
+            let _ = http.serve_connection(TokioIo::new(stream), service).await;
+            drop(permit);
+        });
     }
 }
 
@@ -156,7 +244,7 @@ async fn events(State(app): State<App>) -> Response {
         let event: Result<Event, Infallible> = Ok(Event::default().event("update").data(update.to_string()));
         Some((event, (hub, changes, seen, false, permit)))
     });
-    Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
+    Sse::new(stream).keep_alive(KeepAlive::new().interval(KEEP_ALIVE)).into_response()
 }
 
 #[derive(Deserialize)]
@@ -187,7 +275,8 @@ struct PointQuery {
 }
 
 /// Simulates point `point` of run `run`'s front (as the page last received it) on this
-/// process's threads, a few at a time.
+/// process's threads: only if its cost is within the budget, a few at a time and one per run,
+/// answered as too slow after [`SIMULATION_TIMEOUT`].
 async fn simulate_point(State(app): State<App>, Query(q): Query<PointQuery>) -> Response {
     if !protocol::valid_run_id(&q.run) {
         return bad_request("not a run id");
@@ -196,12 +285,26 @@ async fn simulate_point(State(app): State<App>, Query(q): Query<PointQuery>) -> 
     let Some((spec, x)) = found else {
         return (StatusCode::NOT_FOUND, "no such front member, or the run's problem is not known\n").into_response();
     };
-    let Ok(Ok(_permit)) = tokio::time::timeout(SIMULATION_WAIT, app.simulations.clone().acquire_owned()).await else {
-        return (StatusCode::SERVICE_UNAVAILABLE, "busy simulating; try again\n").into_response();
+    // Before a slot is taken: a costly meta costs nothing.
+    if let Err(why) = simulate::simulable(&spec) {
+        return (StatusCode::UNPROCESSABLE_ENTITY, format!("{why}\n")).into_response();
+    }
+    let slot = match app.simulations.take(&q.run, SIMULATION_WAIT).await {
+        Ok(slot) => slot,
+        Err(NoSlot::RunBusy) => {
+            return (StatusCode::TOO_MANY_REQUESTS, "a design of this run is being simulated; try again\n")
+                .into_response();
+        }
+        Err(NoSlot::AllBusy) => return (StatusCode::SERVICE_UNAVAILABLE, "busy simulating; try again\n").into_response(),
     };
-    match tokio::task::spawn_blocking(move || simulate::simulate(&spec, &x)).await {
-        Ok(Ok(value)) => json_response(&value),
-        Ok(Err(why)) => (StatusCode::UNPROCESSABLE_ENTITY, format!("{why}\n")).into_response(),
-        Err(_) => (StatusCode::INTERNAL_SERVER_ERROR, "the simulation failed\n").into_response(),
+    let task = tokio::task::spawn_blocking(move || {
+        let _slot = slot; // held until the simulation ends, answered or not
+        simulate::simulate(&spec, &x)
+    });
+    match tokio::time::timeout(SIMULATION_TIMEOUT, task).await {
+        Ok(Ok(Ok(value))) => json_response(&value),
+        Ok(Ok(Err(why))) => (StatusCode::UNPROCESSABLE_ENTITY, format!("{why}\n")).into_response(),
+        Ok(Err(_)) => (StatusCode::INTERNAL_SERVER_ERROR, "the simulation failed\n").into_response(),
+        Err(_) => (StatusCode::SERVICE_UNAVAILABLE, "the simulation took too long\n").into_response(),
     }
 }

@@ -1,7 +1,9 @@
 //! A front member's time responses, simulated by the dashboard itself with the run's scenario
 //! (from its meta), so no worker is disturbed: seat acceleration, roll, suspension and tyre
 //! deflections, thinned for the page (each bucket keeps its smallest and largest sample, so peaks
-//! survive), beside the run's constraint limits and the paper's chosen peaks.
+//! survive), beside the run's constraint limits and the paper's chosen peaks. A run's meta may
+//! ask for far more than a page needs (the protocol's budget allows 2,000,000 steps, and a trace
+//! keeps every one), so the cost is checked before anything runs ([`check_cost`]).
 
 use serde_json::{Value, json};
 
@@ -15,6 +17,30 @@ use crate::report::{PAPER_ROLL, PAPER_SEAT};
 
 /// Samples per channel sent to the page at most.
 pub const MAX_SAMPLES: usize = 1200;
+/// Time steps of one simulation at most: ten times the paper's scenario (5 s at 1 ms); a trace of
+/// this many steps is about 12 MB.
+pub const MAX_STEPS: f64 = 50_000.0;
+/// Road terms evaluated over one simulation at most (harmonics and bumps, twice a step): ten
+/// times an ISO 8608 road of the default 400 harmonics over the paper's scenario.
+pub const MAX_ROAD_TERMS: f64 = 4e7;
+
+/// Whether design responses of `spec` are cheap enough to simulate here, or why not.
+pub fn check_cost(spec: &SuspensionSpec) -> Result<(), String> {
+    let sim = &spec.scenario.sim;
+    let steps = sim.t_end_s / sim.dt_s;
+    if !(steps.is_finite() && steps <= MAX_STEPS) {
+        return Err(format!("this run's scenario has {steps:.0} steps; the dashboard simulates at most {MAX_STEPS}"));
+    }
+    let road = &spec.scenario.road;
+    let terms = road.random.as_ref().map_or(0, |r| r.harmonics) + road.left.len() + road.right.len();
+    let work = 2.0 * steps * terms as f64;
+    if work > MAX_ROAD_TERMS {
+        return Err(format!(
+            "this run's road takes {work:.0} terms to sample; the dashboard samples at most {MAX_ROAD_TERMS}"
+        ));
+    }
+    Ok(())
+}
 
 /// One chart of the page: its channels and the metric whose limit applies.
 struct Panel {
@@ -68,6 +94,7 @@ pub fn envelope(t: &[f64], values: &[f64], max: usize) -> Vec<[f64; 2]> {
 
 /// The time responses of design `x` of the suspension problem `spec`.
 pub fn responses(spec: &SuspensionSpec, x: &[f64]) -> Result<Value, String> {
+    check_cost(spec)?;
     let space = DesignSpace::new(spec.kind, &spec.design_space).map_err(|e| e.to_string())?;
     space.validate(x).map_err(|e| e.to_string())?;
     let prepared = spec.scenario.prepare().map_err(|e| e.to_string())?;
@@ -106,12 +133,18 @@ fn trace_envelope(trace: &Trace, ch: usize) -> Vec<[f64; 2]> {
     envelope(&trace.t_s, &values, MAX_SAMPLES)
 }
 
-/// The time responses of design `x` of a run's problem, if it is a suspension problem.
-pub fn simulate(problem: &ProblemSpec, x: &[f64]) -> Result<Value, String> {
+/// The suspension problem of a run whose designs can be simulated here, or why not.
+pub fn simulable(problem: &ProblemSpec) -> Result<&SuspensionSpec, String> {
     match problem {
-        ProblemSpec::Suspension(spec) => responses(spec, x),
+        ProblemSpec::Suspension(spec) => check_cost(spec).map(|()| spec.as_ref()),
         _ => Err("this run's problem is not a suspension: it has no time responses".into()),
     }
+}
+
+/// The time responses of design `x` of a run's problem, if it is a suspension problem cheap
+/// enough to simulate.
+pub fn simulate(problem: &ProblemSpec, x: &[f64]) -> Result<Value, String> {
+    simulable(problem).and_then(|spec| responses(spec, x))
 }
 
 #[cfg(test)]
@@ -149,5 +182,27 @@ mod tests {
         assert_eq!(panels[0]["paper"], 1.08);
         assert_eq!(panels[3]["series"].as_array().unwrap().len(), 4);
         assert!(simulate(&ProblemSpec::Benchmark(common::problems::Benchmark::Zdt1), &[0.5; 30]).is_err());
+    }
+
+    #[test]
+    fn a_costly_scenario_is_refused_before_it_runs() {
+        let config = crate::config::RunConfig::default();
+        let ProblemSpec::Suspension(paper) = crate::jobs::problem_spec(&config, Some(SuspensionKind::Passive), false).unwrap()
+        else {
+            unreachable!()
+        };
+        assert!(check_cost(&paper).is_ok(), "the paper's scenario");
+        // Within the protocol's budget (so a worker would build it), but not a page's.
+        let mut long = paper.clone();
+        long.scenario.sim.t_end_s = 2000.0;
+        assert!(ProblemSpec::Suspension(long.clone()).check_budget().is_ok());
+        let why = simulate(&ProblemSpec::Suspension(long), &[0.5; 4]).unwrap_err();
+        assert!(why.contains("2000000 steps"), "{why}");
+        let mut rough = paper.clone();
+        rough.scenario.road.random = Some(common::road::RandomRoad { harmonics: 5000, ..Default::default() });
+        assert!(check_cost(&rough).unwrap_err().contains("terms"));
+        let mut nan = *paper;
+        nan.scenario.sim.dt_s = 0.0;
+        assert!(check_cost(&nan).is_err(), "infinitely many steps");
     }
 }

@@ -6,6 +6,8 @@ use std::fmt::Write;
 use anyhow::Result;
 
 use common::design::SuspensionKind;
+use common::road::{Bump, RoadProfile};
+use common::simulate::Integrator;
 
 use super::Chosen;
 use crate::config::RunConfig;
@@ -19,14 +21,91 @@ pub(crate) const PAPER_ROLL: [f64; 3] = [0.13, 0.06, 0.05];
 pub(super) const PAPER_SEAT_REDUCTION: [&str; 3] = ["-", "65 %", "61 %"];
 pub(super) const PAPER_ROLL_REDUCTION: [&str; 3] = ["-", "52 %", "55 %"];
 
-pub(super) fn suspension_report(config: &RunConfig, chosen: &[Chosen]) -> String {
-    let mut r = String::new();
+/// What the report says of the road `name` (its profile, if it could be read): what it is, and
+/// that it is not the paper's.
+fn road_paragraph(name: &str, profile: Option<&RoadProfile>) -> String {
+    let corrected = "and the paper's equations corrected for their sign and index errors. \
+                     Our numbers therefore differ from the paper's; both are shown side by side.";
+    let what = match profile {
+        Some(p) if RoadProfile::preset("R1").as_ref() == Some(p) => {
+            return format!(
+                "**Our road is not the paper's.** The paper's double-bump road (its Figure 2) is not published; this \
+                 study uses a documented reconstruction (R1: {}), {corrected}",
+                describe_road(p)
+            );
+        }
+        Some(p) => describe_road(p),
+        None => "a road that could not be read back".into(),
+    };
+    format!(
+        "**Our road is not the paper's.** The paper's double-bump road (its Figure 2) is not published, and this study \
+         does not use our reconstruction of it (R1) either but road `{name}`: {what}; {corrected}"
+    )
+}
+
+/// A road in words: its bumps per track, and its random profile.
+pub(super) fn describe_road(road: &RoadProfile) -> String {
+    let track = |bumps: &[Bump], wheels: &str| match bumps {
+        [] => None,
+        [b] => Some(format!(
+            "a {} m x {} m (1 - cos) bump under the {wheels} wheels at {} m",
+            b.height_m, b.length_m, b.start_m
+        )),
+        [b, more @ ..] if more.len() < 3 => {
+            let at: Vec<String> = bumps.iter().map(|b| format!("{} m", b.start_m)).collect();
+            let same = more.iter().all(|m| (m.height_m, m.length_m) == (b.height_m, b.length_m));
+            Some(if same {
+                format!(
+                    "{} {} m x {} m (1 - cos) bumps under the {wheels} wheels at {}",
+                    bumps.len(),
+                    b.height_m,
+                    b.length_m,
+                    at.join(", ")
+                )
+            } else {
+                format!("{} (1 - cos) bumps under the {wheels} wheels at {}", bumps.len(), at.join(", "))
+            })
+        }
+        _ => {
+            let (lo, hi) = bumps.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), b| {
+                (l.min(b.height_m), h.max(b.height_m))
+            });
+            let (first, last) = bumps.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(f, l), b| {
+                (f.min(b.start_m), l.max(b.start_m))
+            });
+            Some(format!(
+                "{} (1 - cos) bumps of {lo} m to {hi} m under the {wheels} wheels from {first} m to {last} m",
+                bumps.len()
+            ))
+        }
+    };
+    let mut parts: Vec<String> =
+        [track(&road.left, "left"), track(&road.right, "right")].into_iter().flatten().collect();
+    if let Some(random) = &road.random {
+        parts.push(format!(
+            "an ISO 8608 class {} random profile under both tracks ({} m, seed {}, {} harmonics)",
+            random.class, random.length_m, random.seed, random.harmonics
+        ));
+    }
+    match parts.len() {
+        0 => "a flat road".into(),
+        _ => parts.join(" and "),
+    }
+}
+
+/// The report's first paragraphs: the search, the scenario as configured (road, speed, time
+/// grid, integrator), and what the road is.
+fn setup(config: &RunConfig) -> String {
     let o = &config.optimizer;
-    let _ = writeln!(r, "# Suspension study\n");
+    let mut r = String::new();
+    let integrator = match config.simulation.integrator {
+        Integrator::Rk4 => "RK4",
+        Integrator::Exact => "exact (first-order hold)",
+    };
     let _ = writeln!(
         r,
-        "NSGA-II, population {}, {} generations ({} evaluations per suspension), seed {}; road `{}` at {} m/s, {} s at dt = {} s. \
-         The full configuration is in `config.toml`.\n",
+        "NSGA-II, population {}, {} generations ({} evaluations per suspension), seed {}; road `{}` at {} m/s, {} s at dt = {} s \
+         with the {integrator} integrator. The full configuration is in `config.toml`.\n",
         o.pop_size,
         o.generations,
         o.pop_size * o.generations,
@@ -36,13 +115,15 @@ pub(super) fn suspension_report(config: &RunConfig, chosen: &[Chosen]) -> String
         config.simulation.t_end_s,
         config.simulation.dt_s
     );
-    let _ = writeln!(
-        r,
-        "**Our road is not the paper's.** The paper's double-bump road (its Figure 2) is not published; \
-         this study uses a documented reconstruction (R1: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m \
-         and under the right wheels at 60 m), and the paper's equations corrected for their sign and index errors. \
-         Our numbers therefore differ from the paper's; both are shown side by side.\n"
-    );
+    let _ = writeln!(r, "{}\n", road_paragraph(&config.road.name, config.road_profile().ok().as_ref()));
+    r
+}
+
+pub(super) fn suspension_report(config: &RunConfig, chosen: &[Chosen]) -> String {
+    let mut r = String::new();
+    let o = &config.optimizer;
+    let _ = writeln!(r, "# Suspension study\n");
+    r.push_str(&setup(config));
     let _ = writeln!(r, "## Chosen designs compared with the paper\n");
     let _ = writeln!(
         r,
@@ -205,4 +286,40 @@ pub(super) fn robust_section(config: &RunConfig, chosen: &[Chosen], robust: &[Ch
     }
     let _ = writeln!(r, "\nThe robust runs' files are in `<kind>-robust/`.");
     Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_report_names_the_road_and_integrator_configured() {
+        let mut config = RunConfig::default();
+        let text = setup(&config);
+        assert!(text.contains("road `R1` at 20 m/s, 5 s at dt = 0.001 s with the RK4 integrator"), "{text}");
+        assert!(text.contains("documented reconstruction (R1: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m"));
+
+        config.road.name = "R4".into();
+        config.simulation.integrator = Integrator::Exact;
+        config.simulation.dt_s = 5e-4;
+        let text = setup(&config);
+        assert!(text.contains("road `R4` at 20 m/s, 5 s at dt = 0.0005 s with the exact (first-order hold) integrator"));
+        assert!(text.contains("road `R4`: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m;"), "{text}");
+        assert!(!text.contains("R1:") && !text.contains("right wheels"), "no word of R1's bumps: {text}");
+
+        config.road.name = "iso8608:D".into();
+        let text = setup(&config);
+        assert!(text.contains("an ISO 8608 class D random profile under both tracks (1000 m, seed 1, 400 harmonics)"), "{text}");
+        assert!(text.contains("Our road is not the paper's"));
+    }
+
+    #[test]
+    fn many_bumps_are_summarised() {
+        let bumps: Vec<Bump> = (0..6).map(|i| Bump::new(0.02 + 0.01 * i as f64, 1.0, 10.0 * i as f64)).collect();
+        let road = RoadProfile { left: bumps.clone(), right: bumps[..2].to_vec(), random: None };
+        let text = describe_road(&road);
+        assert!(text.starts_with("6 (1 - cos) bumps of 0.02 m to 0.07 m under the left wheels from 0 m to 50 m"), "{text}");
+        assert!(text.ends_with("and 2 (1 - cos) bumps under the right wheels at 0 m, 10 m"), "{text}");
+        assert_eq!(describe_road(&RoadProfile::default()), "a flat road");
+    }
 }

@@ -255,7 +255,8 @@ function renderDetail(u, r, study) {
       fact('mismatches', bus.mismatches, bus.mismatches > 0), fact('poisoned', bus.poisoned, bus.poisoned > 0));
   }
   facts.append(fact('failed candidates', s.failed == null ? '–' : s.failed, s.failed > 0),
-    fact('malformed messages', r.malformed, r.malformed > 0));
+    fact('malformed messages', r.malformed, r.malformed > 0),
+    fact('unverified messages', r.unverified, r.unverified > 0));
   parts.push(facts);
   if (bus) {
     const why = [];
@@ -446,6 +447,8 @@ function applyUpdate(update) {
   document.getElementById('bus-dot').classList.toggle('on', !!bus.connected);
   document.getElementById('bus-text').textContent = bus.description || '';
   document.getElementById('malformed').textContent = String(bus.malformed);
+  document.getElementById('unverified').textContent = String(bus.unverified);
+  document.getElementById('runs-refused').textContent = String(bus.runs_refused);
   for (const view of update.runs) {
     const old = runs.get(view.id);
     if (old) touched.add(studyOf(old));

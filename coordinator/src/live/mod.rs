@@ -2,16 +2,21 @@
 //! current front as one bounded JSON message, published at most once a second and only when it
 //! changed, and always at the run's end. Pure apart from the caller's clock: the time is an
 //! argument. Nothing here feeds back into the run.
+//!
+//! - [`messages`]: the status and front messages as types, shared with the dashboard.
+
+pub mod messages;
 
 use std::hash::{Hash, Hasher};
 
-use serde_json::{Value, json};
+use serde_json::Value;
 
 use common::problems::Problem;
 
 use crate::optimizer::{Individual, Nsga2Params};
 use crate::report::pick::Pick;
 use crate::run::RunState;
+use messages::{FrontMessage, FrontPoint};
 
 /// A study's id, which names the runs of one study for viewers (it steers nothing): 32 lowercase
 /// hex digits.
@@ -118,7 +123,7 @@ impl FrontContext {
     }
 
     /// The front message of `state`'s current front: `finished` marks the last one.
-    pub fn message(&self, state: &RunState, front: &[&Individual], finished: bool) -> Value {
+    pub fn message(&self, state: &RunState, front: &[&Individual], finished: bool) -> FrontMessage {
         let objectives: Vec<Vec<f64>> = front.iter().map(|p| p.objectives.clone()).collect();
         let chosen = match self.pick {
             Some(how) if finished && self.objectives.len() >= 2 => crate::report::pick::pick(&objectives, how),
@@ -131,25 +136,29 @@ impl FrontContext {
             .collect();
         let mut max_points = MAX_FRONT_POINTS;
         loop {
-            let picked = thin(front.len(), max_points);
-            let points: Vec<Value> = picked
-                .iter()
-                .map(|&i| json!({"i": i, "x": front[i].x, "f": front[i].objectives, "g": front[i].constraints}))
+            let points = thin(front.len(), max_points)
+                .into_iter()
+                .map(|i| FrontPoint {
+                    i: i as u64,
+                    x: front[i].x.clone(),
+                    f: front[i].objectives.clone(),
+                    g: front[i].constraints.clone(),
+                })
                 .collect();
-            let message = json!({
-                "generation": state.optimizer.generation(),
-                "variables": self.variables,
-                "objectives": self.objectives,
-                "constraints": self.constraints,
-                "total": front.len(),
-                "points": points,
-                "history": hv,
-                "finished": finished,
-                "chosen": chosen,
-                "pick": self.pick,
-            });
+            let message = FrontMessage {
+                generation: u64::from(state.optimizer.generation()),
+                variables: self.variables.clone(),
+                objectives: self.objectives.clone(),
+                constraints: self.constraints.clone(),
+                total: front.len() as u64,
+                points,
+                history: hv.clone(),
+                finished,
+                chosen: chosen.map(|c| c as u64),
+                pick: self.pick,
+            };
             // Many variables: fewer points, so that the message stays within the limit.
-            if max_points <= 8 || message.to_string().len() <= MAX_FRONT_BYTES {
+            if max_points <= 8 || serde_json::to_vec(&message).map_or(0, |b| b.len()) <= MAX_FRONT_BYTES {
                 return message;
             }
             max_points /= 2;
@@ -173,7 +182,8 @@ impl FrontPublisher {
         let mut front = state.optimizer.front();
         sort_front(&mut front);
         if self.throttle.should_send(now_s, front_digest(&front), last) {
-            publish(&self.context.message(state, &front, last));
+            let message = self.context.message(state, &front, last);
+            publish(&serde_json::to_value(&message).expect("a front message is JSON"));
         }
     }
 }
