@@ -94,8 +94,8 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHo
             let status = StatusMessage {
                 problem: problem.id(),
                 generation: u64::from(row.generation),
-                generations: u64::from(generations),
-                evaluations: row.evaluations as u64,
+                generations: generations as u64,
+                evaluations: row.evaluations,
                 evaluations_per_s: row.evaluations as f64 / row.elapsed_s.max(1e-9),
                 hypervolume: row.hypervolume,
                 n_feasible: row.n_feasible as u64,

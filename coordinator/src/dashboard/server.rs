@@ -12,16 +12,16 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use axum::extract::{Query, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
-use serde::Deserialize;
 use hyper_util::rt::{TokioIo, TokioTimer};
 use hyper_util::service::TowerToHyperService;
+use serde::Deserialize;
 use tokio::sync::Semaphore;
 
 use common::log_limit::{Level, LogLimiter, LogLine};
@@ -295,7 +295,9 @@ async fn simulate_point(State(app): State<App>, Query(q): Query<PointQuery>) -> 
             return (StatusCode::TOO_MANY_REQUESTS, "a design of this run is being simulated; try again\n")
                 .into_response();
         }
-        Err(NoSlot::AllBusy) => return (StatusCode::SERVICE_UNAVAILABLE, "busy simulating; try again\n").into_response(),
+        Err(NoSlot::AllBusy) => {
+            return (StatusCode::SERVICE_UNAVAILABLE, "busy simulating; try again\n").into_response();
+        }
     };
     let task = tokio::task::spawn_blocking(move || {
         let _slot = slot; // held until the simulation ends, answered or not
@@ -306,5 +308,147 @@ async fn simulate_point(State(app): State<App>, Query(q): Query<PointQuery>) -> 
         Ok(Ok(Err(why))) => (StatusCode::UNPROCESSABLE_ENTITY, format!("{why}\n")).into_response(),
         Ok(Err(_)) => (StatusCode::INTERNAL_SERVER_ERROR, "the simulation failed\n").into_response(),
         Err(_) => (StatusCode::SERVICE_UNAVAILABLE, "the simulation took too long\n").into_response(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::{ErrorKind, Read, Write};
+    use std::net::TcpStream;
+    use std::time::Instant;
+
+    use common::design::SuspensionKind;
+    use common::problems::ProblemSpec;
+    use protocol::RunMeta;
+
+    use super::*;
+    use crate::dashboard::board::tests::{TestRun, front_json};
+    use crate::tap::Sample;
+
+    /// A dashboard served on a loopback port of its own, within `limits`.
+    fn start(limits: Limits) -> (tokio::runtime::Runtime, SocketAddr, Arc<Hub>) {
+        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+        let listener = runtime.block_on(bind("127.0.0.1:0".parse().unwrap())).unwrap();
+        let addr = listener.local_addr().unwrap();
+        let hub = Hub::new();
+        runtime.spawn(serve_with(listener, hub.clone(), limits, std::future::pending()));
+        (runtime, addr, hub)
+    }
+
+    /// Whether the server closed `socket` (EOF or reset) before `within`.
+    fn closed_within(socket: &mut TcpStream, within: Duration) -> bool {
+        let deadline = Instant::now() + within;
+        let mut buf = [0u8; 4096];
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return false;
+            }
+            socket.set_read_timeout(Some(left)).unwrap();
+            match socket.read(&mut buf) {
+                Ok(0) => return true,
+                Ok(_) => continue, // a response; wait for the close after it
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => return false,
+                Err(_) => return true,
+            }
+        }
+    }
+
+    /// One GET on a connection of its own: the status code and body.
+    fn get(addr: SocketAddr, path: &str) -> Option<(u16, String)> {
+        let mut socket = TcpStream::connect(addr).ok()?;
+        socket.set_read_timeout(Some(Duration::from_secs(60))).ok()?;
+        write!(socket, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
+        let mut text = String::new();
+        socket.read_to_string(&mut text).ok()?;
+        let code = text.split(' ').nth(1)?.parse().ok()?;
+        Some((code, text.split_once("\r\n\r\n")?.1.to_string()))
+    }
+
+    #[test]
+    fn connections_beyond_the_limit_are_closed_at_once_and_a_freed_place_serves_again() {
+        // Idle connections are not closed by time here: only the limit closes the ninth.
+        let (_runtime, addr, _hub) = start(Limits { connections: 8, idle: Duration::from_secs(600) });
+        let mut held: Vec<TcpStream> = (0..8).map(|_| TcpStream::connect(addr).unwrap()).collect();
+        let mut ninth = TcpStream::connect(addr).unwrap();
+        assert!(closed_within(&mut ninth, Duration::from_secs(30)), "the ninth connection is closed");
+        assert!(!closed_within(&mut held[0], Duration::from_millis(200)), "the eight stay open");
+        held.truncate(7);
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let served = loop {
+            if let Some((code, _)) = get(addr, "/api/state") {
+                break code;
+            }
+            assert!(Instant::now() < deadline, "a freed place serves again");
+        };
+        assert_eq!(served, 200);
+    }
+
+    #[test]
+    fn idle_and_slow_connections_are_closed_and_their_places_freed() {
+        let limits = Limits { connections: MAX_CONNECTIONS, idle: Duration::from_secs(1) };
+        let (_runtime, addr, _hub) = start(limits);
+        // A kept-alive connection after its response is idle too.
+        let mut kept = TcpStream::connect(addr).unwrap();
+        write!(kept, "GET /api/state HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
+        // Slowloris: a request head that never ends, a byte at a time.
+        let mut slow = TcpStream::connect(addr).unwrap();
+        slow.write_all(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n").unwrap();
+        let dribble = std::thread::spawn(move || {
+            let deadline = Instant::now() + Duration::from_secs(60);
+            while Instant::now() < deadline {
+                if slow.write_all(b"X").is_err() {
+                    return true; // closed by the server
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            false
+        });
+        // Then more idle connections than places.
+        let mut idle: Vec<TcpStream> = (0..MAX_CONNECTIONS + 42).map(|_| TcpStream::connect(addr).unwrap()).collect();
+        let closed = idle
+            .iter_mut()
+            .chain([&mut kept])
+            .map(|s| closed_within(s, Duration::from_secs(60)))
+            .filter(|c| *c)
+            .count();
+        assert_eq!(closed, MAX_CONNECTIONS + 43, "every idle connection is closed");
+        assert!(dribble.join().unwrap(), "the slow request head is cut off");
+        assert_eq!(get(addr, "/api/state").map(|(code, _)| code), Some(200), "and the server still serves");
+    }
+
+    /// A verified run on `hub` whose problem is the paper's passive one with `t_end_s`, and a front.
+    fn run_with_meta(hub: &Hub, seed: u8, t_end_s: f64) -> String {
+        let run = TestRun::new(seed, "open");
+        let config = crate::config::RunConfig::default();
+        let mut problem = crate::jobs::problem_spec(&config, Some(SuspensionKind::Passive), false).unwrap();
+        let ProblemSpec::Suspension(spec) = &mut problem else { unreachable!() };
+        spec.scenario.sim.t_end_s = t_end_s;
+        let bounds = problem.build().unwrap().bounds();
+        let meta = RunMeta { run: run.id.clone(), problem_digest: protocol::problem_digest(&problem), problem };
+        let meta = protocol::encode(&protocol::meta_message(&run.identity, &meta));
+        hub.apply(Sample::Announced { run: run.id.clone(), meta: Some(meta) });
+        let mut front = front_json(1, 2);
+        for p in front["points"].as_array_mut().unwrap() {
+            p["x"] = serde_json::json!(bounds.iter().map(|(l, u)| 0.5 * (l + u)).collect::<Vec<_>>());
+        }
+        front["variables"] = serde_json::json!((0..bounds.len()).map(|i| format!("x{i}")).collect::<Vec<_>>());
+        hub.apply(run.put("front", front.to_string().into_bytes()));
+        run.id
+    }
+
+    #[test]
+    fn a_click_on_a_design_of_a_costly_run_is_refused_before_it_runs_and_others_still_simulate() {
+        let (_runtime, addr, hub) = start(Limits::default());
+        // 2,000 s at 1 ms: within the protocol's budget, so a run may have it.
+        let costly = run_with_meta(&hub, 1, 2000.0);
+        let cheap = run_with_meta(&hub, 2, 5.0);
+        assert!(hub.with_board(|b, _| b.point(&costly, 0).is_some()), "the costly run's meta opened");
+        let (code, why) = get(addr, &format!("/api/simulate?run={costly}&point=0")).unwrap();
+        assert_eq!(code, 422, "{why}");
+        assert!(why.contains("2000000 steps"), "{why}");
+        let (code, body) = get(addr, &format!("/api/simulate?run={cheap}&point=1")).unwrap();
+        assert_eq!(code, 200, "{body}");
+        assert!(body.contains("\"panels\""));
     }
 }

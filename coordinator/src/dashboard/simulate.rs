@@ -187,7 +187,8 @@ mod tests {
     #[test]
     fn a_costly_scenario_is_refused_before_it_runs() {
         let config = crate::config::RunConfig::default();
-        let ProblemSpec::Suspension(paper) = crate::jobs::problem_spec(&config, Some(SuspensionKind::Passive), false).unwrap()
+        let ProblemSpec::Suspension(paper) =
+            crate::jobs::problem_spec(&config, Some(SuspensionKind::Passive), false).unwrap()
         else {
             unreachable!()
         };

@@ -67,12 +67,11 @@ pub(super) fn describe_road(road: &RoadProfile) -> String {
             })
         }
         _ => {
-            let (lo, hi) = bumps.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), b| {
-                (l.min(b.height_m), h.max(b.height_m))
-            });
-            let (first, last) = bumps.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(f, l), b| {
-                (f.min(b.start_m), l.max(b.start_m))
-            });
+            let (lo, hi) = bumps
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), b| (l.min(b.height_m), h.max(b.height_m)));
+            let (first, last) =
+                bumps.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(f, l), b| (f.min(b.start_m), l.max(b.start_m)));
             Some(format!(
                 "{} (1 - cos) bumps of {lo} m to {hi} m under the {wheels} wheels from {first} m to {last} m",
                 bumps.len()
@@ -121,7 +120,6 @@ fn setup(config: &RunConfig) -> String {
 
 pub(super) fn suspension_report(config: &RunConfig, chosen: &[Chosen]) -> String {
     let mut r = String::new();
-    let o = &config.optimizer;
     let _ = writeln!(r, "# Suspension study\n");
     r.push_str(&setup(config));
     let _ = writeln!(r, "## Chosen designs compared with the paper\n");
@@ -297,19 +295,26 @@ mod tests {
         let mut config = RunConfig::default();
         let text = setup(&config);
         assert!(text.contains("road `R1` at 20 m/s, 5 s at dt = 0.001 s with the RK4 integrator"), "{text}");
-        assert!(text.contains("documented reconstruction (R1: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m"));
+        assert!(
+            text.contains("documented reconstruction (R1: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m")
+        );
 
         config.road.name = "R4".into();
         config.simulation.integrator = Integrator::Exact;
         config.simulation.dt_s = 5e-4;
         let text = setup(&config);
-        assert!(text.contains("road `R4` at 20 m/s, 5 s at dt = 0.0005 s with the exact (first-order hold) integrator"));
+        assert!(
+            text.contains("road `R4` at 20 m/s, 5 s at dt = 0.0005 s with the exact (first-order hold) integrator")
+        );
         assert!(text.contains("road `R4`: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m;"), "{text}");
         assert!(!text.contains("R1:") && !text.contains("right wheels"), "no word of R1's bumps: {text}");
 
         config.road.name = "iso8608:D".into();
         let text = setup(&config);
-        assert!(text.contains("an ISO 8608 class D random profile under both tracks (1000 m, seed 1, 400 harmonics)"), "{text}");
+        assert!(
+            text.contains("an ISO 8608 class D random profile under both tracks (1000 m, seed 1, 400 harmonics)"),
+            "{text}"
+        );
         assert!(text.contains("Our road is not the paper's"));
     }
 
@@ -318,7 +323,10 @@ mod tests {
         let bumps: Vec<Bump> = (0..6).map(|i| Bump::new(0.02 + 0.01 * i as f64, 1.0, 10.0 * i as f64)).collect();
         let road = RoadProfile { left: bumps.clone(), right: bumps[..2].to_vec(), random: None };
         let text = describe_road(&road);
-        assert!(text.starts_with("6 (1 - cos) bumps of 0.02 m to 0.07 m under the left wheels from 0 m to 50 m"), "{text}");
+        assert!(
+            text.starts_with("6 (1 - cos) bumps of 0.02 m to 0.07 m under the left wheels from 0 m to 50 m"),
+            "{text}"
+        );
         assert!(text.ends_with("and 2 (1 - cos) bumps under the right wheels at 0 m, 10 m"), "{text}");
         assert_eq!(describe_road(&RoadProfile::default()), "a flat road");
     }
