@@ -140,9 +140,9 @@ impl Run {
     }
 }
 
-/// A message of a run, verified and checked.
+/// A message of a run, verified and checked (a status is the larger: boxed).
 enum Verified {
-    Status(Status),
+    Status(Box<Status>),
     Front(FrontMessage),
 }
 
@@ -254,7 +254,7 @@ impl Board {
                 let run = run.to_string();
                 let attachment = attachment.as_deref();
                 let message = match leaf {
-                    "status" => Status::open(&run, &key, &bytes, attachment).map(Verified::Status),
+                    "status" => Status::open(&run, &key, &bytes, attachment).map(|s| Verified::Status(Box::new(s))),
                     "front" => messages::open_front(&run, &key, &bytes, attachment).map(Verified::Front),
                     _ => return,
                 };
@@ -266,7 +266,7 @@ impl Board {
                 r.verified_s = Some(now_s);
                 r.active_s = now_s;
                 let applied = match message {
-                    Verified::Status(s) => r.apply_status(s),
+                    Verified::Status(s) => r.apply_status(*s),
                     Verified::Front(f) => r.apply_front(f),
                 };
                 if applied {
