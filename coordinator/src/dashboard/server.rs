@@ -1,7 +1,10 @@
 //! The dashboard's HTTP server: the page and its files (inside the binary), the page's events
 //! (server-sent), a front as CSV, and a front member's time responses. Only GET; nothing here
 //! acts on a run. Every response forbids other origins' scripts, frames and sniffing; on a
-//! loopback address, requests naming another host (DNS rebinding) are refused.
+//! loopback address, requests naming another host (DNS rebinding) are refused. Connections are
+//! bounded ([`Limits`]): beyond [`MAX_CONNECTIONS`] a new one is closed at once, and one that
+//! sends no whole request head for [`IDLE_TIMEOUT`] (after it opens, or after its last response)
+//! is closed, so idle sockets cannot grow the dashboard's memory.
 
 use std::convert::Infallible;
 use std::future::Future;
@@ -9,18 +12,22 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use axum::extract::{Query, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
+use hyper_util::rt::{TokioIo, TokioTimer};
+use hyper_util::service::TowerToHyperService;
 use serde::Deserialize;
 use tokio::sync::Semaphore;
 
+use common::log_limit::{Level, LogLimiter, LogLine};
 use protocol;
 
+use super::slots::{NoSlot, Slots};
 use super::{Hub, Seen, simulate};
 
 const INDEX: &str = include_str!("assets/index.html");
@@ -29,11 +36,35 @@ const STYLE: &str = include_str!("assets/style.css");
 
 /// Updates are sent to a page at most this often (changes in between are coalesced).
 const UPDATE_PERIOD: Duration = Duration::from_millis(250);
-/// Simulations run at once; more wait (up to [`SIMULATION_WAIT`]).
+/// Simulations run at once (one per run at most); more wait (up to [`SIMULATION_WAIT`]).
 const SIMULATIONS: usize = 2;
 const SIMULATION_WAIT: Duration = Duration::from_secs(5);
+/// A simulation not done by then is answered as too slow (it keeps its slot until it ends; its
+/// cost was checked before it started, so it does end).
+const SIMULATION_TIMEOUT: Duration = Duration::from_secs(10);
 /// Pages followed at once (each holds one event stream).
 const MAX_PAGES: usize = 64;
+/// Event streams send a comment this often when nothing changed, so that a stream is never idle.
+const KEEP_ALIVE: Duration = Duration::from_secs(5);
+/// Connections served at once.
+pub const MAX_CONNECTIONS: usize = 256;
+/// A connection without a whole request head for this long is closed.
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Bytes a connection buffers at most (a larger request head is refused).
+const MAX_BUFFER_BYTES: usize = 16 << 10;
+
+/// What the server allows its connections.
+#[derive(Clone, Copy, Debug)]
+pub struct Limits {
+    pub connections: usize,
+    pub idle: Duration,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { connections: MAX_CONNECTIONS, idle: IDLE_TIMEOUT }
+    }
+}
 
 const POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; \
                       connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
@@ -62,7 +93,7 @@ pub fn is_loopback(addr: &SocketAddr) -> bool {
 #[derive(Clone)]
 struct App {
     hub: Arc<Hub>,
-    simulations: Arc<Semaphore>,
+    simulations: Slots,
     pages: Arc<Semaphore>,
     /// Only these host names are served (empty: any), against DNS rebinding.
     hosts: Arc<Vec<String>>,
@@ -74,6 +105,16 @@ pub async fn serve(
     hub: Arc<Hub>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<()> {
+    serve_with(listener, hub, Limits::default(), shutdown).await
+}
+
+/// [`serve`] with the connection limits `limits`.
+pub async fn serve_with(
+    listener: tokio::net::TcpListener,
+    hub: Arc<Hub>,
+    limits: Limits,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<()> {
     let local = listener.local_addr()?;
     let hosts = if is_loopback(&local) {
         vec!["127.0.0.1".into(), "localhost".into(), "[::1]".into(), local.ip().to_string()]
@@ -82,7 +123,7 @@ pub async fn serve(
     };
     let app = App {
         hub,
-        simulations: Arc::new(Semaphore::new(SIMULATIONS)),
+        simulations: Slots::new(SIMULATIONS),
         pages: Arc::new(Semaphore::new(MAX_PAGES)),
         hosts: Arc::new(hosts),
     };
@@ -98,8 +139,55 @@ pub async fn serve(
         .with_state(app);
     // Not a graceful shutdown: the pages' event streams never end by themselves.
     tokio::select! {
-        served = axum::serve(listener, router) => served.context("the dashboard's server"),
+        () = accept(listener, router, limits) => Ok(()),
         () = shutdown => Ok(()),
+    }
+}
+
+/// Writes the log lines due at `now`.
+fn flush(log: &mut LogLimiter, now: Duration, lines: &mut Vec<LogLine>) {
+    log.flush(now, lines);
+    for line in lines.drain(..) {
+        tracing::warn!("{}", line.text);
+    }
+}
+
+/// Accepts connections for ever, each served on a task of its own within `limits`.
+async fn accept(listener: tokio::net::TcpListener, router: axum::Router, limits: Limits) {
+    let open = Arc::new(Semaphore::new(limits.connections));
+    let mut log = LogLimiter::new(Duration::from_secs(10));
+    let started = std::time::Instant::now();
+    let mut lines = Vec::new();
+    loop {
+        let accepted = listener.accept().await;
+        let now = started.elapsed();
+        let stream = match accepted {
+            Ok((stream, _)) => stream,
+            Err(e) => {
+                // Out of file descriptors, say: the connections open go on; try again soon.
+                log.log(now, Level::Warn, "accept", || format!("dashboard: cannot accept: {e}"), &mut lines);
+                flush(&mut log, now, &mut lines);
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            }
+        };
+        let Ok(permit) = open.clone().try_acquire_owned() else {
+            let why = || format!("dashboard: {} connections open; closing new ones", limits.connections);
+            log.log(now, Level::Warn, "full", why, &mut lines);
+            flush(&mut log, now, &mut lines);
+            continue; // dropped: closed at once
+        };
+        flush(&mut log, now, &mut lines);
+        let _ = stream.set_nodelay(true);
+        let service = TowerToHyperService::new(router.clone());
+        tokio::spawn(async move {
+            let mut http = hyper::server::conn::http1::Builder::new();
+            // The head's timer runs from when the connection waits for a request: idle or slow
+            // clients are closed alike.
+            http.timer(TokioTimer::new()).header_read_timeout(limits.idle).max_buf_size(MAX_BUFFER_BYTES);
+            let _ = http.serve_connection(TokioIo::new(stream), service).await;
+            drop(permit);
+        });
     }
 }
 
@@ -156,7 +244,7 @@ async fn events(State(app): State<App>) -> Response {
         let event: Result<Event, Infallible> = Ok(Event::default().event("update").data(update.to_string()));
         Some((event, (hub, changes, seen, false, permit)))
     });
-    Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
+    Sse::new(stream).keep_alive(KeepAlive::new().interval(KEEP_ALIVE)).into_response()
 }
 
 #[derive(Deserialize)]
@@ -187,7 +275,8 @@ struct PointQuery {
 }
 
 /// Simulates point `point` of run `run`'s front (as the page last received it) on this
-/// process's threads, a few at a time.
+/// process's threads: only if its cost is within the budget, a few at a time and one per run,
+/// answered as too slow after [`SIMULATION_TIMEOUT`].
 async fn simulate_point(State(app): State<App>, Query(q): Query<PointQuery>) -> Response {
     if !protocol::valid_run_id(&q.run) {
         return bad_request("not a run id");
@@ -196,12 +285,170 @@ async fn simulate_point(State(app): State<App>, Query(q): Query<PointQuery>) -> 
     let Some((spec, x)) = found else {
         return (StatusCode::NOT_FOUND, "no such front member, or the run's problem is not known\n").into_response();
     };
-    let Ok(Ok(_permit)) = tokio::time::timeout(SIMULATION_WAIT, app.simulations.clone().acquire_owned()).await else {
-        return (StatusCode::SERVICE_UNAVAILABLE, "busy simulating; try again\n").into_response();
+    // Before a slot is taken: a costly meta costs nothing.
+    if let Err(why) = simulate::simulable(&spec) {
+        return (StatusCode::UNPROCESSABLE_ENTITY, format!("{why}\n")).into_response();
+    }
+    let slot = match app.simulations.take(&q.run, SIMULATION_WAIT).await {
+        Ok(slot) => slot,
+        Err(NoSlot::RunBusy) => {
+            return (StatusCode::TOO_MANY_REQUESTS, "a design of this run is being simulated; try again\n")
+                .into_response();
+        }
+        Err(NoSlot::AllBusy) => {
+            return (StatusCode::SERVICE_UNAVAILABLE, "busy simulating; try again\n").into_response();
+        }
     };
-    match tokio::task::spawn_blocking(move || simulate::simulate(&spec, &x)).await {
-        Ok(Ok(value)) => json_response(&value),
-        Ok(Err(why)) => (StatusCode::UNPROCESSABLE_ENTITY, format!("{why}\n")).into_response(),
-        Err(_) => (StatusCode::INTERNAL_SERVER_ERROR, "the simulation failed\n").into_response(),
+    let task = tokio::task::spawn_blocking(move || {
+        let _slot = slot; // held until the simulation ends, answered or not
+        simulate::simulate(&spec, &x)
+    });
+    match tokio::time::timeout(SIMULATION_TIMEOUT, task).await {
+        Ok(Ok(Ok(value))) => json_response(&value),
+        Ok(Ok(Err(why))) => (StatusCode::UNPROCESSABLE_ENTITY, format!("{why}\n")).into_response(),
+        Ok(Err(_)) => (StatusCode::INTERNAL_SERVER_ERROR, "the simulation failed\n").into_response(),
+        Err(_) => (StatusCode::SERVICE_UNAVAILABLE, "the simulation took too long\n").into_response(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::{ErrorKind, Read, Write};
+    use std::net::TcpStream;
+    use std::time::Instant;
+
+    use common::design::SuspensionKind;
+    use common::problems::ProblemSpec;
+    use protocol::RunMeta;
+
+    use super::*;
+    use crate::dashboard::board::tests::{TestRun, front_json};
+    use crate::tap::Sample;
+
+    /// A dashboard served on a loopback port of its own, within `limits`.
+    fn start(limits: Limits) -> (tokio::runtime::Runtime, SocketAddr, Arc<Hub>) {
+        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+        let listener = runtime.block_on(bind("127.0.0.1:0".parse().unwrap())).unwrap();
+        let addr = listener.local_addr().unwrap();
+        let hub = Hub::new();
+        runtime.spawn(serve_with(listener, hub.clone(), limits, std::future::pending()));
+        (runtime, addr, hub)
+    }
+
+    /// Whether the server closed `socket` (EOF or reset) before `within`.
+    fn closed_within(socket: &mut TcpStream, within: Duration) -> bool {
+        let deadline = Instant::now() + within;
+        let mut buf = [0u8; 4096];
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return false;
+            }
+            socket.set_read_timeout(Some(left)).unwrap();
+            match socket.read(&mut buf) {
+                Ok(0) => return true,
+                Ok(_) => continue, // a response; wait for the close after it
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => return false,
+                Err(_) => return true,
+            }
+        }
+    }
+
+    /// One GET on a connection of its own: the status code and body.
+    fn get(addr: SocketAddr, path: &str) -> Option<(u16, String)> {
+        let mut socket = TcpStream::connect(addr).ok()?;
+        socket.set_read_timeout(Some(Duration::from_secs(60))).ok()?;
+        write!(socket, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
+        let mut text = String::new();
+        socket.read_to_string(&mut text).ok()?;
+        let code = text.split(' ').nth(1)?.parse().ok()?;
+        Some((code, text.split_once("\r\n\r\n")?.1.to_string()))
+    }
+
+    #[test]
+    fn connections_beyond_the_limit_are_closed_at_once_and_a_freed_place_serves_again() {
+        // Idle connections are not closed by time here: only the limit closes the ninth.
+        let (_runtime, addr, _hub) = start(Limits { connections: 8, idle: Duration::from_secs(600) });
+        let mut held: Vec<TcpStream> = (0..8).map(|_| TcpStream::connect(addr).unwrap()).collect();
+        let mut ninth = TcpStream::connect(addr).unwrap();
+        assert!(closed_within(&mut ninth, Duration::from_secs(30)), "the ninth connection is closed");
+        assert!(!closed_within(&mut held[0], Duration::from_millis(200)), "the eight stay open");
+        held.truncate(7);
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let served = loop {
+            if let Some((code, _)) = get(addr, "/api/state") {
+                break code;
+            }
+            assert!(Instant::now() < deadline, "a freed place serves again");
+        };
+        assert_eq!(served, 200);
+    }
+
+    #[test]
+    fn idle_and_slow_connections_are_closed_and_their_places_freed() {
+        let limits = Limits { connections: MAX_CONNECTIONS, idle: Duration::from_secs(1) };
+        let (_runtime, addr, _hub) = start(limits);
+        // A kept-alive connection after its response is idle too.
+        let mut kept = TcpStream::connect(addr).unwrap();
+        write!(kept, "GET /api/state HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
+        // Slowloris: a request head that never ends, a byte at a time.
+        let mut slow = TcpStream::connect(addr).unwrap();
+        slow.write_all(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n").unwrap();
+        let dribble = std::thread::spawn(move || {
+            let deadline = Instant::now() + Duration::from_secs(60);
+            while Instant::now() < deadline {
+                if slow.write_all(b"X").is_err() {
+                    return true; // closed by the server
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            false
+        });
+        // Then more idle connections than places.
+        let mut idle: Vec<TcpStream> = (0..MAX_CONNECTIONS + 42).map(|_| TcpStream::connect(addr).unwrap()).collect();
+        let closed = idle
+            .iter_mut()
+            .chain([&mut kept])
+            .map(|s| closed_within(s, Duration::from_secs(60)))
+            .filter(|c| *c)
+            .count();
+        assert_eq!(closed, MAX_CONNECTIONS + 43, "every idle connection is closed");
+        assert!(dribble.join().unwrap(), "the slow request head is cut off");
+        assert_eq!(get(addr, "/api/state").map(|(code, _)| code), Some(200), "and the server still serves");
+    }
+
+    /// A verified run on `hub` whose problem is the paper's passive one with `t_end_s`, and a front.
+    fn run_with_meta(hub: &Hub, seed: u8, t_end_s: f64) -> String {
+        let run = TestRun::new(seed, "open");
+        let config = crate::config::RunConfig::default();
+        let mut problem = crate::jobs::problem_spec(&config, Some(SuspensionKind::Passive), false).unwrap();
+        let ProblemSpec::Suspension(spec) = &mut problem else { unreachable!() };
+        spec.scenario.sim.t_end_s = t_end_s;
+        let bounds = problem.build().unwrap().bounds();
+        let meta = RunMeta { run: run.id.clone(), problem_digest: protocol::problem_digest(&problem), problem };
+        let meta = protocol::encode(&protocol::meta_message(&run.identity, &meta));
+        hub.apply(Sample::Announced { run: run.id.clone(), meta: Some(meta) });
+        let mut front = front_json(1, 2);
+        for p in front["points"].as_array_mut().unwrap() {
+            p["x"] = serde_json::json!(bounds.iter().map(|(l, u)| 0.5 * (l + u)).collect::<Vec<_>>());
+        }
+        front["variables"] = serde_json::json!((0..bounds.len()).map(|i| format!("x{i}")).collect::<Vec<_>>());
+        hub.apply(run.put("front", front.to_string().into_bytes()));
+        run.id
+    }
+
+    #[test]
+    fn a_click_on_a_design_of_a_costly_run_is_refused_before_it_runs_and_others_still_simulate() {
+        let (_runtime, addr, hub) = start(Limits::default());
+        // 2,000 s at 1 ms: within the protocol's budget, so a run may have it.
+        let costly = run_with_meta(&hub, 1, 2000.0);
+        let cheap = run_with_meta(&hub, 2, 5.0);
+        assert!(hub.with_board(|b, _| b.point(&costly, 0).is_some()), "the costly run's meta opened");
+        let (code, why) = get(addr, &format!("/api/simulate?run={costly}&point=0")).unwrap();
+        assert_eq!(code, 422, "{why}");
+        assert!(why.contains("2000000 steps"), "{why}");
+        let (code, body) = get(addr, &format!("/api/simulate?run={cheap}&point=1")).unwrap();
+        assert_eq!(code, 200, "{body}");
+        assert!(body.contains("\"panels\""));
     }
 }
