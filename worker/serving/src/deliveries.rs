@@ -43,9 +43,6 @@ impl Prefetch {
     }
 }
 
-/// Results not yet acknowledged, oldest first (kept within a bound: an older batch dropped has
-/// had its candidates re-leased by then).
-
 /// A batch of results to deliver, and whether a pull out now carries it.
 struct Unacked {
     batch: ResultBatch,
