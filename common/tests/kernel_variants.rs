@@ -1,7 +1,8 @@
 //! Both lane kernels (RK4, and the exact path of the linear laws) give the same bits on every
 //! vector unit this CPU has (AVX-512, AVX2, portable) and in every batch position: 1,000 random
-//! designs of each law and integrator, with and without the comfort metrics. Workers on unlike
-//! CPUs therefore return identical results.
+//! designs of each law and integrator, with and without the comfort metrics, peaks refined
+//! between samples (dense output) included; the exact path also at dt = 2 ms and 4 ms, where
+//! some designs keep sampled peaks. Workers on unlike CPUs therefore return identical results.
 
 use common::design::{DesignSpace, SuspensionKind};
 use common::simulate::cpu::{SimdVariant, current, with_variant};
@@ -10,14 +11,24 @@ use common::simulate::{Integrator, Response, Scenario, SimSettings, simulate_bat
 mod support;
 use support::uniforms;
 
-/// Every number of a response, as bits (NaN included).
+/// Every number of a response, as bits (NaN included), the count of peaks that kept their grid
+/// value too.
 fn bits(r: &Response) -> Vec<u64> {
-    r.peaks.iter().chain(r.sums.iter().flatten()).map(|v| v.to_bits()).chain([r.samples as u64]).collect()
+    r.peaks
+        .iter()
+        .chain(r.sums.iter().flatten())
+        .map(|v| v.to_bits())
+        .chain([r.samples as u64, r.peak_fallbacks as u64])
+        .collect()
 }
 
 /// One law and integrator: every variant against the portable one, then the widest in other batch
 /// positions.
 fn same_bits_everywhere(kind: SuspensionKind, integrator: Integrator, seed: u64) {
+    same_bits_at(kind, integrator, seed, 1e-3);
+}
+
+fn same_bits_at(kind: SuspensionKind, integrator: Integrator, seed: u64, dt_s: f64) {
     let variants = SimdVariant::available();
     assert!(variants.contains(&SimdVariant::Portable));
     eprintln!("variants on this CPU: {:?}", variants.iter().map(|v| v.name()).collect::<Vec<_>>());
@@ -34,7 +45,7 @@ fn same_bits_everywhere(kind: SuspensionKind, integrator: Integrator, seed: u64)
             .collect();
         for comfort in [false, true] {
             let scenario =
-                Scenario { sim: SimSettings { integrator, ..SimSettings::default() }, ..Scenario::default() };
+                Scenario { sim: SimSettings { integrator, dt_s, ..SimSettings::default() }, ..Scenario::default() };
             let prepared = scenario.prepare().expect("the default scenario").with_comfort(comfort);
             let reference: Vec<Vec<u64>> = with_variant(SimdVariant::Portable, || {
                 simulate_batch(&prepared, kind, &designs).iter().map(bits).collect()
@@ -86,4 +97,10 @@ fn the_exact_path_of_passive_gives_the_same_bits_on_every_kernel_variant_and_bat
 #[test]
 fn the_exact_path_of_active_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
     same_bits_everywhere(SuspensionKind::Active, Integrator::Exact, 2030);
+}
+
+#[test]
+fn the_exact_path_at_coarser_steps_gives_the_same_bits_on_every_kernel_variant_and_batch_position() {
+    same_bits_at(SuspensionKind::Passive, Integrator::Exact, 2031, 2e-3);
+    same_bits_at(SuspensionKind::Active, Integrator::Exact, 2032, 4e-3);
 }

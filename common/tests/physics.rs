@@ -430,3 +430,57 @@ fn skipping_the_quiet_lead_in_changes_no_result() {
     let rough = prepared(RoadProfile::iso8608("iso8608:C", 3).unwrap().unwrap(), 1.0, 1e-3, Integrator::Rk4);
     assert_eq!(rough.quiet_lead_in_steps(), 0, "a random road rises from its first sample on");
 }
+
+#[test]
+fn peaks_are_refined_between_samples_only_where_the_step_resolves_the_design() {
+    for integrator in [Integrator::Rk4, Integrator::Exact] {
+        let prep = default_prepared(integrator);
+        let sampled_prep = prep.clone().with_dense_peaks(false);
+        for kind in steppable(&prep) {
+            let dense = run(&prep, kind, &mid_with_gains());
+            let sampled = run(&sampled_prep, kind, &mid_with_gains());
+            assert_eq!(sampled.peak_fallbacks, 0, "{kind} {integrator:?}: nothing refined, nothing counted");
+            // Refining only ever raises a peak above its grid samples, and it does raise them.
+            for c in 0..channel::COUNT {
+                assert!(dense.peaks[c] >= sampled.peaks[c], "{kind} {integrator:?} channel {c}");
+                assert!(dense.peaks[c] <= sampled.peaks[c] * 1.01 + 1e-12, "{kind} {integrator:?} channel {c}");
+            }
+            let raised = (0..channel::COUNT).filter(|&c| dense.peaks[c] > sampled.peaks[c]).count();
+            assert!(raised >= 10, "{kind} {integrator:?}: only {raised} channels refined");
+            if kind != SuspensionKind::SemiActive {
+                assert_eq!(dense.peak_fallbacks, 0, "{kind} {integrator:?}: a smooth law needs no fallback");
+            }
+        }
+    }
+    // At 8 ms no design is resolved (|λ h| may exceed 2): the exact path, exact at any step,
+    // keeps its grid samples as peaks, and says how many it kept.
+    let coarse = prepared(RoadProfile::default_double_bump(), 5.0, 8e-3, Integrator::Exact);
+    for kind in [SuspensionKind::Passive, SuspensionKind::Active] {
+        let dense = run(&coarse, kind, &mid_with_gains());
+        let sampled = run(&coarse.clone().with_dense_peaks(false), kind, &mid_with_gains());
+        assert_eq!(dense.peaks, sampled.peaks, "{kind}");
+        assert!(dense.peak_fallbacks > 0, "{kind}: the kept peaks are counted");
+        assert!(dense.peaks.iter().all(|p| p.is_finite()));
+    }
+}
+
+#[test]
+fn dense_peaks_are_closer_to_a_fine_step_solution_than_grid_samples() {
+    let fine = prepared(RoadProfile::default_double_bump(), 5.0, 1e-5, Integrator::Exact);
+    let coarse = prepared(RoadProfile::default_double_bump(), 5.0, 2e-3, Integrator::Exact);
+    for kind in [SuspensionKind::Passive, SuspensionKind::Active] {
+        let reference = run(&fine, kind, &mid_with_gains());
+        let dense = run(&coarse, kind, &mid_with_gains());
+        let sampled = run(&coarse.clone().with_dense_peaks(false), kind, &mid_with_gains());
+        for m in Metric::all().filter(|m| !m.needs_comfort()) {
+            let r = m.value(&reference);
+            if r == 0.0 {
+                continue;
+            }
+            let (e_dense, e_sampled) = ((m.value(&dense) - r).abs() / r, (m.value(&sampled) - r).abs() / r);
+            assert!(e_dense < 1e-3, "{kind} {}: dense {e_dense:e}", m.name());
+            // (a grid sample may happen to sit on the top: then both are close to exact)
+            assert!(e_dense <= e_sampled + 1e-5, "{kind} {}: dense {e_dense:e} vs sampled {e_sampled:e}", m.name());
+        }
+    }
+}

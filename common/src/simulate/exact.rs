@@ -1,10 +1,13 @@
 //! Exact discretisation of a linear law, one design at a time (first-order hold of the road,
 //! nalgebra's matrix exponential of [`FullCarModel`]'s state space): an independent path through
 //! the model's matrices, the reference the RK4 kernel and the lane-wise exact path are checked
-//! against.
+//! against. Its peaks are refined between samples by the rule of `dense` (the same cubic), with
+//! the outputs' time derivatives taken from the matrices, not from the kernel's forces.
 
 use crate::design::{SuspensionDesign, SuspensionKind};
 use crate::model::{FullCarModel, N_DOF, Vec16, discretise_first_order_hold, dof};
+use super::dense::{bracket_peak, is_proven, tyre_corner};
+use super::lanes::V;
 use crate::vehicle::N_CORNERS;
 
 use super::{N_CHANNELS, PreparedScenario, Response, channel, sums};
@@ -17,7 +20,8 @@ pub(super) fn simulate_exact(prep: &PreparedScenario, kind: SuspensionKind, desi
     let (phi, gamma_now, gamma_next) = discretise_first_order_hold(&a, &b, prep.dt_s());
     let damping = model.closed_loop_damping(kind);
     let mut x = Vec16::zeros();
-    let mut peaks = [0.0f64; N_CHANNELS];
+    let mut outs = Vec::with_capacity(prep.n_steps + 1);
+    let mut rates = Vec::with_capacity(prep.n_steps + 1);
     let mut seat_acc = Vec::with_capacity(prep.n_steps + 1);
     let mut tyre_sq = [0.0f64; N_CORNERS];
     for k in 0..=prep.n_steps {
@@ -41,10 +45,33 @@ pub(super) fn simulate_exact(prep: &PreparedScenario, kind: SuspensionKind, desi
             let actuator = if kind == SuspensionKind::Active { model.gains[i] * corner_v[i] } else { 0.0 };
             out[channel::ACTUATOR_POWER] = out[channel::ACTUATOR_POWER].max(-actuator * (corner_v[i] - v[w]));
         }
-        for c in 0..N_CHANNELS {
-            let value = if c == channel::ACTUATOR_POWER { out[c] } else { out[c].abs() };
-            peaks[c] = peaks[c].max(value);
+        // Time derivatives: q' = v, v' = acc, acc' = M^-1 (B_r u' - K v - C acc) (the rows read
+        // here have no road input); tyre deflections without the road's slope, as in `dense`.
+        let jerk = (-(model.stiffness * v) - damping * acc).component_div(&model.mass.diagonal());
+        let corner_a = model.corner_rows * acc;
+        let mut rate = [0.0; N_CHANNELS];
+        rate[channel::SEAT_ACC] = jerk[dof::SEAT];
+        rate[channel::BODY_ACC] = jerk[dof::BODY];
+        rate[channel::PITCH_ACC] = jerk[dof::PITCH];
+        rate[channel::ROLL] = v[dof::ROLL];
+        rate[channel::PITCH] = v[dof::PITCH];
+        let mut power = 0.0;
+        for i in 0..N_CORNERS {
+            let w = dof::WHEELS[i];
+            rate[channel::SUSPENSION[i]] = corner_v[i] - v[w];
+            rate[channel::TYRE[i]] = v[w];
+            if kind == SuspensionKind::Active {
+                let g = model.gains[i];
+                let p = -(g * corner_v[i]) * (corner_v[i] - v[w]);
+                if p > power {
+                    power = p;
+                    rate[channel::ACTUATOR_POWER] =
+                        -(g * corner_a[i] * (corner_v[i] - v[w]) + g * corner_v[i] * (corner_a[i] - acc[w]));
+                }
+            }
         }
+        outs.push(out);
+        rates.push(rate);
         seat_acc.push(out[channel::SEAT_ACC]);
         for (i, &c) in channel::TYRE.iter().enumerate() {
             tyre_sq[i] += out[c] * out[c];
@@ -54,6 +81,8 @@ pub(super) fn simulate_exact(prep: &PreparedScenario, kind: SuspensionKind, desi
             x = phi * x + gamma_now * u + gamma_next * u_next;
         }
     }
+    let proven = is_proven(&model, kind, prep.dt_s());
+    let (mut peaks, peak_fallbacks) = dense_peaks(prep, &outs, &rates, proven);
     let weighted = crate::comfort::filter(&seat_acc, &crate::comfort::wk_digital(prep.dt_s()));
     let mut sums = [0.0; sums::COUNT];
     sums[sums::SEAT_ACC_SQ] = seat_acc.iter().map(|a| a * a).sum();
@@ -66,5 +95,53 @@ pub(super) fn simulate_exact(prep: &PreparedScenario, kind: SuspensionKind, desi
         peaks = [f64::NAN; N_CHANNELS];
         sums = [f64::NAN; sums::COUNT];
     }
-    Response { peaks, sums: Some(sums), samples: prep.n_steps + 1, dt_s: prep.dt_s() }
+    Response { peaks, sums: Some(sums), samples: prep.n_steps + 1, dt_s: prep.dt_s(), peak_fallbacks }
+}
+
+/// The peaks of the sampled outputs, each bracketed running peak refined by the cubic through
+/// its neighbours (where `proven`), in grid order as the kernels do it; and the fallbacks.
+fn dense_peaks(
+    prep: &PreparedScenario,
+    outs: &[[f64; N_CHANNELS]],
+    rates: &[[f64; N_CHANNELS]],
+    proven: bool,
+) -> ([f64; N_CHANNELS], u32) {
+    let h = prep.dt_s();
+    let mut peaks = [0.0f64; N_CHANNELS];
+    let mut grew = [[false; N_CHANNELS]; 2];
+    let mut fallbacks = 0;
+    // The road's slope over step k (the exact path's input is linear over each step).
+    let slope = |k: usize, corner: usize| (prep.road_at_step(k + 1)[corner] - prep.road_at_step(k)[corner]) / h;
+    for (k, out) in outs.iter().enumerate() {
+        for c in 0..N_CHANNELS {
+            let z = if c == channel::ACTUATOR_POWER { out[c] } else { out[c].abs() };
+            grew[k % 2][c] = z > peaks[c];
+            peaks[c] = peaks[c].max(z);
+        }
+        if k < 2 || !prep.dense_peaks {
+            continue;
+        }
+        let m = k - 1;
+        for c in (0..N_CHANNELS).filter(|&c| grew[m % 2][c] && !grew[k % 2][c]) {
+            if !proven {
+                fallbacks += 1;
+                continue;
+            }
+            let sign = if c == channel::ACTUATOR_POWER { 1.0 } else { 1.0f64.copysign(outs[m][c]) };
+            let (mut left, mut right) = ([rates[m - 1][c], rates[m][c]], [rates[m][c], rates[m + 1][c]]);
+            if let Some(corner) = tyre_corner(c) {
+                left = left.map(|r| r - slope(m - 1, corner));
+                right = right.map(|r| r - slope(m, corner));
+            }
+            let z = [m - 1, m, m + 1].map(|j| V::splat(sign * outs[j][c]));
+            let scaled = |r: [f64; 2]| r.map(|r| V::splat(r * (sign * h)));
+            let (best, rejected) = bracket_peak(z, scaled(left), scaled(right));
+            if rejected[0] {
+                fallbacks += 1;
+            } else {
+                peaks[c] = peaks[c].max(best.0[0]);
+            }
+        }
+    }
+    (peaks, fallbacks)
 }

@@ -7,21 +7,22 @@ use crate::model::{N_DOF, N_STATE, dof};
 use crate::vehicle::{N_CORNERS, VehicleParams};
 
 use super::cpu::SimdVariant;
-use super::lanes::{V, flat, flat_mut};
+use super::dense::{Ring, proven_lanes};
+use super::lanes::{Mask, V, flat, flat_mut};
 use super::{LANES, N_CHANNELS, PreparedScenario, Response, Trace, channel, sums};
 
 /// Vehicle constants the kernel needs, with reciprocals precomputed.
 pub(super) struct KernelConsts {
-    alpha: [f64; N_CORNERS],
-    beta: [f64; N_CORNERS],
-    lever_pitch: [f64; N_CORNERS],
-    lever_roll: [f64; N_CORNERS],
-    k_tyre: f64,
-    inv_m_c: f64,
-    inv_m_s: f64,
-    inv_i_sy: f64,
-    inv_i_sx: f64,
-    inv_m_wheel: f64,
+    pub(super) alpha: [f64; N_CORNERS],
+    pub(super) beta: [f64; N_CORNERS],
+    pub(super) lever_pitch: [f64; N_CORNERS],
+    pub(super) lever_roll: [f64; N_CORNERS],
+    pub(super) k_tyre: f64,
+    pub(super) inv_m_c: f64,
+    pub(super) inv_m_s: f64,
+    pub(super) inv_i_sy: f64,
+    pub(super) inv_i_sx: f64,
+    pub(super) inv_m_wheel: f64,
 }
 
 impl KernelConsts {
@@ -47,13 +48,13 @@ pub(super) type Outputs = [V; N_CHANNELS];
 
 /// Designs laid out one per lane.
 pub(super) struct LaneDesigns {
-    k: [V; N_CORNERS],
-    c: [V; N_CORNERS],
-    g: [V; N_CORNERS],
-    k_seat: V,
-    c_seat: V,
-    r_x: V,
-    r_y: V,
+    pub(super) k: [V; N_CORNERS],
+    pub(super) c: [V; N_CORNERS],
+    pub(super) g: [V; N_CORNERS],
+    pub(super) k_seat: V,
+    pub(super) c_seat: V,
+    pub(super) r_x: V,
+    pub(super) r_y: V,
 }
 
 impl LaneDesigns {
@@ -76,7 +77,7 @@ impl LaneDesigns {
 
 pub(super) const LAW_PASSIVE: u8 = 0;
 pub(super) const LAW_ACTIVE: u8 = 1;
-const LAW_SEMI_ACTIVE: u8 = 2;
+pub(super) const LAW_SEMI_ACTIVE: u8 = 2;
 
 /// The equations of motion of model.md section 3, force by force, for every lane:
 /// writes x' into `dx` and, when `OUT`, the output channels into `out`.
@@ -148,7 +149,7 @@ fn rhs<const LAW: u8, const OUT: bool>(
 /// outside the vector-unit build, and then its fused multiply-adds run one lane at a time through
 /// libm (seen in an experiment with 16 lanes, where that took two thirds of the kernel's time).
 #[inline(always)]
-fn moment(corner_force: &[V; N_CORNERS], lever: &[f64; N_CORNERS], seat: V) -> V {
+pub(super) fn moment(corner_force: &[V; N_CORNERS], lever: &[f64; N_CORNERS], seat: V) -> V {
     let [f11, f12, f21, f22] = *corner_force;
     f22.mul_add_s(lever[3], f21.mul_add_s(lever[2], f12.mul_add_s(lever[1], f11.mul_add_s(lever[0], seat))))
 }
@@ -169,19 +170,6 @@ impl Recorder for (&mut Trace, f64) {
         self.0.t_s.push(k as f64 * self.1);
         self.0.channels.push(std::array::from_fn(|c| out[c].0[0]));
         self.0.states.push(std::array::from_fn(|s| x[s].0[0]));
-    }
-}
-
-#[inline(always)]
-fn update_peaks(peaks: &mut Outputs, out: &Outputs) {
-    // Every channel but the last (actuator power) peaks in absolute value.
-    let split = channel::ACTUATOR_POWER * LANES;
-    let (peaks, out) = (flat_mut(peaks), flat(out));
-    for (p, o) in peaks[..split].iter_mut().zip(&out[..split]) {
-        *p = p.max(o.abs());
-    }
-    for (p, o) in peaks[split..].iter_mut().zip(&out[split..]) {
-        *p = p.max(*o);
     }
 }
 
@@ -229,32 +217,49 @@ impl ComfortLanes {
     }
 }
 
-/// What a kernel keeps of the grid: each point's outputs into the peaks, the comfort sums and the
-/// recorder, the same in both integrators.
-pub(super) struct GridRecord<'r, R: Recorder> {
-    out: Outputs,
+/// What a kernel returns per lane: peaks, comfort sums, and the bracketed peaks that kept their
+/// sampled value (see `dense`).
+pub(super) struct LaneResults {
+    pub(super) peaks: Outputs,
+    pub(super) sums: [V; sums::COUNT],
+    pub(super) fallbacks: V,
+}
+
+/// What a kernel keeps of the grid: each point's outputs into the peaks (refined between samples
+/// by `dense`), the comfort sums and the recorder, the same in both integrators.
+pub(super) struct GridRecord<'p, 'r, R: Recorder> {
+    ring: Ring,
     peaks: Outputs,
     comfort: ComfortLanes,
+    prep: &'p PreparedScenario,
     rec: &'r mut R,
 }
 
-impl<'r, R: Recorder> GridRecord<'r, R> {
+impl<'p, 'r, R: Recorder> GridRecord<'p, 'r, R> {
+    /// `proven`: the lanes whose step resolves their dynamics, where peaks are refined.
     #[inline(always)]
-    pub(super) fn new(prep: &PreparedScenario, rec: &'r mut R) -> Self {
-        Self { out: [V::ZERO; N_CHANNELS], peaks: [V::ZERO; N_CHANNELS], comfort: ComfortLanes::new(prep.dt_s()), rec }
-    }
-
-    /// The first grid points a simulation from rest skips: exactly at rest, every output exactly
-    /// zero, so only a trace sees them.
-    #[inline(always)]
-    pub(super) fn at_rest(&mut self, steps: std::ops::Range<usize>, x: &State) {
-        for k in steps {
-            self.rec.record(k, x, &self.out);
+    pub(super) fn new(prep: &'p PreparedScenario, rec: &'r mut R, proven: Mask) -> Self {
+        Self {
+            ring: Ring::new(proven),
+            peaks: [V::ZERO; N_CHANNELS],
+            comfort: ComfortLanes::new(prep.dt_s()),
+            prep,
+            rec,
         }
     }
 
-    /// Grid point k at state x: its outputs (and x' into `dx` on the way) into the peaks, the sums
-    /// and the recorder.
+    /// The first grid points a simulation from rest skips: exactly at rest, every output exactly
+    /// zero, so only a trace sees them (the ring starts as such points).
+    #[inline(always)]
+    pub(super) fn at_rest(&mut self, steps: std::ops::Range<usize>, x: &State) {
+        let zero = [V::ZERO; N_CHANNELS];
+        for k in steps {
+            self.rec.record(k, x, &zero);
+        }
+    }
+
+    /// Grid point k at state x: its outputs into the peaks, the sums and the recorder; the peak
+    /// of point k - 1 refined if it is bracketed. Returns x' at the point.
     #[inline(always)]
     pub(super) fn sample<const LAW: u8, const COMFORT: bool>(
         &mut self,
@@ -263,26 +268,31 @@ impl<'r, R: Recorder> GridRecord<'r, R> {
         k: usize,
         x: &State,
         road: &[f64; N_CORNERS],
-        dx: &mut State,
-    ) {
-        rhs::<LAW, true>(kc, d, x, road, dx, &mut self.out);
-        update_peaks(&mut self.peaks, &self.out);
+    ) -> &State {
+        let slot = k % 3;
+        self.ring.xs[slot] = *x;
+        rhs::<LAW, true>(kc, d, x, road, &mut self.ring.dxs[slot], &mut self.ring.outs[slot]);
+        let bracketed = self.ring.update_peaks(&mut self.peaks, k);
         if COMFORT {
-            self.comfort.add(&self.out);
+            self.comfort.add(&self.ring.outs[slot]);
         }
-        self.rec.record(k, x, &self.out);
+        self.rec.record(k, x, &self.ring.outs[slot]);
+        if bracketed && k >= 2 && self.prep.dense_peaks {
+            self.ring.refine::<LAW>(kc, d, &mut self.peaks, k - 1, self.prep);
+        }
+        &self.ring.dxs[slot]
     }
 
-    /// The peaks and sums per lane; a lane that blew up (`failed`) reports NaN, never a
-    /// plausible-looking peak.
+    /// The results per lane; a lane that blew up (`failed`) reports NaN, never a plausible-looking
+    /// peak.
     #[inline(always)]
-    pub(super) fn finish(mut self, failed: impl Fn(usize) -> bool) -> (Outputs, [V; sums::COUNT]) {
+    pub(super) fn finish(mut self, failed: impl Fn(usize) -> bool) -> LaneResults {
         for l in (0..LANES).filter(|&l| failed(l)) {
             for v in self.peaks.iter_mut().chain(self.comfort.sums.iter_mut()) {
                 v.0[l] = f64::NAN;
             }
         }
-        (self.peaks, self.comfort.sums)
+        LaneResults { peaks: self.peaks, sums: self.comfort.sums, fallbacks: self.ring.fallbacks }
     }
 }
 
@@ -292,16 +302,16 @@ fn rk4_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     prep: &PreparedScenario,
     kc: &KernelConsts,
     d: &LaneDesigns,
+    proven: &Mask,
     x0: &State,
     rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
+) -> LaneResults {
     let h = prep.dt_s();
     let (h2, h6) = (0.5 * h, h / 6.0);
     let mut x = *x0;
-    let (mut k1, mut k2, mut k3, mut k4) =
-        ([V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE]);
+    let (mut k2, mut k3, mut k4) = ([V::ZERO; N_STATE], [V::ZERO; N_STATE], [V::ZERO; N_STATE]);
     let mut scratch = [V::ZERO; N_CHANNELS];
-    let mut grid = GridRecord::new(prep, rec);
+    let mut grid = GridRecord::new(prep, rec, *proven);
     let road = &prep.road_half_steps;
     // From exact rest on a road still flat the car stays exactly at rest, every output exactly
     // zero (peaks, filter and sums unchanged): those steps are skipped, bit for bit.
@@ -309,16 +319,16 @@ fn rk4_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     let first = if at_rest { prep.quiet_lead_in_steps() } else { 0 };
     grid.at_rest(0..first, &x);
     for k in first..prep.n_steps {
-        grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k], &mut k1);
-        rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k1), &road[2 * k + 1], &mut k2, &mut scratch);
+        let k1 = grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k]);
+        rhs::<LAW, false>(kc, d, &axpy(&x, h2, k1), &road[2 * k + 1], &mut k2, &mut scratch);
         rhs::<LAW, false>(kc, d, &axpy(&x, h2, &k2), &road[2 * k + 1], &mut k3, &mut scratch);
         rhs::<LAW, false>(kc, d, &axpy(&x, h, &k3), &road[2 * k + 2], &mut k4, &mut scratch);
-        let (f1, f2, f3, f4) = (flat(&k1), flat(&k2), flat(&k3), flat(&k4));
+        let (f1, f2, f3, f4) = (flat(k1), flat(&k2), flat(&k3), flat(&k4));
         for (i, x) in flat_mut(&mut x).iter_mut().enumerate() {
             *x = h6.mul_add((f2[i] + f3[i]).mul_add(2.0, f1[i] + f4[i]), *x);
         }
     }
-    grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps], &mut k1);
+    grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps]);
     grid.finish(|l| !x.iter().all(|s| s.0[l].is_finite()))
 }
 
@@ -342,17 +352,17 @@ macro_rules! vector_unit_builds {
     ($kernel:ident => $avx512:ident, $avx2:ident, $portable:ident, ($($arg:ident: $ty:ty),*)) => {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
-        fn $avx512<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> (Outputs, [V; sums::COUNT]) {
+        fn $avx512<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> LaneResults {
             $kernel::<LAW, COMFORT, R>($($arg),*)
         }
 
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
-        fn $avx2<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> (Outputs, [V; sums::COUNT]) {
+        fn $avx2<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> LaneResults {
             $kernel::<LAW, COMFORT, R>($($arg),*)
         }
 
-        fn $portable<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> (Outputs, [V; sums::COUNT]) {
+        fn $portable<const LAW: u8, const COMFORT: bool, R: Recorder>($($arg: $ty),*) -> LaneResults {
             $kernel::<LAW, COMFORT, R>($($arg),*)
         }
     };
@@ -360,36 +370,31 @@ macro_rules! vector_unit_builds {
 pub(super) use vector_unit_builds;
 
 vector_unit_builds!(rk4_lanes => rk4_lanes_avx512, rk4_lanes_avx2, rk4_portable,
-    (prep: &PreparedScenario, kc: &KernelConsts, d: &LaneDesigns, x0: &State, rec: &mut R));
+    (prep: &PreparedScenario, kc: &KernelConsts, d: &LaneDesigns, proven: &Mask, x0: &State, rec: &mut R));
 
 /// Simulates `designs` [`LANES`] at a time, one run of `batch` per chunk; results in the order of
 /// `designs` (a chunk's empty lanes are dropped).
 pub(super) fn by_batches(
     prep: &PreparedScenario,
     designs: &[SuspensionDesign],
-    mut batch: impl FnMut(&[SuspensionDesign]) -> (Outputs, [V; sums::COUNT]),
+    mut batch: impl FnMut(&[SuspensionDesign]) -> LaneResults,
 ) -> Vec<Response> {
     let mut responses = Vec::with_capacity(designs.len());
     for chunk in designs.chunks(LANES) {
-        let (peaks, sums) = batch(chunk);
-        responses.extend((0..chunk.len()).map(|l| lane_response(prep, &peaks, &sums, l, prep.comfort)));
+        let results = batch(chunk);
+        responses.extend((0..chunk.len()).map(|l| lane_response(prep, &results, l, prep.comfort)));
     }
     responses
 }
 
-/// Lane `l`'s response from a kernel's per-lane peaks and sums.
-pub(super) fn lane_response(
-    prep: &PreparedScenario,
-    peaks: &Outputs,
-    sums: &[V; sums::COUNT],
-    l: usize,
-    with_sums: bool,
-) -> Response {
+/// Lane `l`'s response from a kernel's per-lane results.
+pub(super) fn lane_response(prep: &PreparedScenario, results: &LaneResults, l: usize, with_sums: bool) -> Response {
     Response {
-        peaks: std::array::from_fn(|c| peaks[c].0[l]),
-        sums: with_sums.then(|| std::array::from_fn(|c| sums[c].0[l])),
+        peaks: std::array::from_fn(|c| results.peaks[c].0[l]),
+        sums: with_sums.then(|| std::array::from_fn(|c| results.sums[c].0[l])),
         samples: prep.n_steps + 1,
         dt_s: prep.dt_s(),
+        peak_fallbacks: results.fallbacks.0[l] as u32,
     }
 }
 
@@ -402,18 +407,19 @@ fn rk4_dispatch<R: Recorder>(
     prep: &PreparedScenario,
     kc: &KernelConsts,
     d: &LaneDesigns,
+    proven: &Mask,
     x0: &State,
     rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
+) -> LaneResults {
     let comfort = prep.comfort;
     match super::cpu::current() {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: a variant is only selected or forced once its features were detected.
-        SimdVariant::Avx512 => unsafe { with_law!(kind, comfort, rk4_lanes_avx512, prep, kc, d, x0, rec) },
+        SimdVariant::Avx512 => unsafe { with_law!(kind, comfort, rk4_lanes_avx512, prep, kc, d, proven, x0, rec) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        SimdVariant::Avx2 => unsafe { with_law!(kind, comfort, rk4_lanes_avx2, prep, kc, d, x0, rec) },
-        _ => with_law!(kind, comfort, rk4_portable, prep, kc, d, x0, rec),
+        SimdVariant::Avx2 => unsafe { with_law!(kind, comfort, rk4_lanes_avx2, prep, kc, d, proven, x0, rec) },
+        _ => with_law!(kind, comfort, rk4_portable, prep, kc, d, proven, x0, rec),
     }
 }
 
@@ -425,7 +431,11 @@ fn lanes_from_state(x0: &[f64; N_STATE]) -> State {
 pub(super) fn simulate(prep: &PreparedScenario, kind: SuspensionKind, designs: &[SuspensionDesign]) -> Vec<Response> {
     let kc = KernelConsts::new(&prep.scenario.vehicle);
     let x0 = [V::ZERO; N_STATE];
-    by_batches(prep, designs, |chunk| rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &x0, &mut NoRecorder))
+    let (vehicle, h) = (&prep.scenario.vehicle, prep.dt_s());
+    by_batches(prep, designs, |chunk| {
+        let proven = proven_lanes(vehicle, kind, chunk, h);
+        rk4_dispatch(kind, prep, &kc, &LaneDesigns::pack(chunk), &proven, &x0, &mut NoRecorder)
+    })
 }
 
 /// Simulates one design from `x0`, recording its time histories into `trace`.
@@ -437,9 +447,11 @@ pub(super) fn simulate_traced(
     trace: &mut Trace,
 ) -> Response {
     let kc = KernelConsts::new(&prep.scenario.vehicle);
-    let d = LaneDesigns::pack(std::slice::from_ref(design));
-    let (peaks, sums) = rk4_dispatch(kind, prep, &kc, &d, &lanes_from_state(x0), &mut (trace, prep.dt_s()));
-    lane_response(prep, &peaks, &sums, 0, true)
+    let designs = std::slice::from_ref(design);
+    let proven = proven_lanes(&prep.scenario.vehicle, kind, designs, prep.dt_s());
+    let d = LaneDesigns::pack(designs);
+    let results = rk4_dispatch(kind, prep, &kc, &d, &proven, &lanes_from_state(x0), &mut (trace, prep.dt_s()));
+    lane_response(prep, &results, 0, true)
 }
 
 /// x' of one design, through the kernel's right-hand side.

@@ -5,6 +5,8 @@
 use super::LANES;
 
 type Lanes = [f64; LANES];
+/// One flag per lane.
+pub(super) type Mask = [bool; LANES];
 
 /// One value per lane, with element-wise arithmetic: the kernel is written on these so every
 /// operation is a short loop over lanes that the compiler turns into vector instructions.
@@ -49,6 +51,29 @@ impl V {
         self.map2(o, f64::max)
     }
 
+    #[inline(always)]
+    pub(super) fn abs(self) -> V {
+        V(std::array::from_fn(|l| self.0[l].abs()))
+    }
+
+    /// The square root, correctly rounded (IEEE 754: the same bits on every CPU); NaN below 0.
+    #[inline(always)]
+    pub(super) fn sqrt(self) -> V {
+        V(std::array::from_fn(|l| self.0[l].sqrt()))
+    }
+
+    /// `if mask { a } else { b }`, lane by lane.
+    #[inline(always)]
+    pub(super) fn select(mask: Mask, a: V, b: V) -> V {
+        V(std::array::from_fn(|l| if mask[l] { a.0[l] } else { b.0[l] }))
+    }
+
+    /// The lanes where `f(self, o)` holds.
+    #[inline(always)]
+    pub(super) fn test(self, o: V, f: impl Fn(f64, f64) -> bool) -> Mask {
+        std::array::from_fn(|l| f(self.0[l], o.0[l]))
+    }
+
     /// `if a * b > 0 { self } else { 0 }`, lane by lane.
     #[inline(always)]
     pub(super) fn where_product_positive(self, a: V, b: V) -> V {
@@ -77,6 +102,7 @@ macro_rules! lane_op {
 lane_op!(Add, add, +);
 lane_op!(Sub, sub, -);
 lane_op!(Mul, mul, *);
+lane_op!(Div, div, /);
 
 impl std::ops::Neg for V {
     type Output = V;

@@ -20,10 +20,10 @@ use crate::vehicle::N_CORNERS;
 
 use super::cpu::SimdVariant;
 use super::kernel::{
-    GridRecord, KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, NoRecorder, Outputs, Recorder, State, by_batches,
-    lane_response, vector_unit_builds,
+    GridRecord, KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, LaneResults, NoRecorder, Recorder, State,
+    by_batches, lane_response, vector_unit_builds,
 };
-use super::lanes::V;
+use super::lanes::{Mask, V};
 use super::{LANES, PreparedScenario, Response, Trace, sums};
 
 /// Terms of the Taylor series of e^{Ah} (X^0 / 0! .. X^18 / 18!).
@@ -80,18 +80,27 @@ impl LaneModels {
         )
     }
 
-    /// Whether the series is accurate for lane `l`: the ∞-norm of A h after scaling the positions
-    /// by s = sqrt(max row sum of |M^-1 K|) (which balances the two blocks) is at most
+    /// Whether the series is accurate for lane `l`: [`scaled_norm`] times h is at most
     /// [`MAX_SCALED_NORM`]. Infinite entries fail the test; a NaN entry gives a Φ that is not
     /// finite, so either way such a lane reports NaN.
     fn series_is_accurate(&self, l: usize, h: f64) -> bool {
-        let (m, damping) = (&self.models[l], &self.damping[l]);
-        let row_sum = |mat: &Mat8, i: usize| (0..N_DOF).map(|k| (mat[(i, k)] / m.mass[(i, i)]).abs()).sum::<f64>();
-        let stiff: [f64; N_DOF] = std::array::from_fn(|i| row_sum(&m.stiffness, i));
-        let s = stiff.iter().copied().fold(0.0, f64::max).sqrt();
-        let norm = (0..N_DOF).map(|i| stiff[i] / s + row_sum(damping, i)).fold(s, f64::max) * h;
-        norm <= MAX_SCALED_NORM
+        scaled_norm(&self.models[l], &self.damping[l]) * h <= MAX_SCALED_NORM
     }
+
+    /// The lanes whose peaks are refined between samples (`dense`).
+    fn dense_proven(&self, h: f64) -> Mask {
+        std::array::from_fn(|l| super::dense::norm_is_small(&self.models[l], &self.damping[l], h))
+    }
+}
+
+/// The ∞-norm of A (per second) after scaling the positions by s = sqrt(max row sum of |M^-1 K|),
+/// which balances the two blocks: it bounds |λ| of every mode, so times h it says how well a step
+/// resolves the design.
+pub(super) fn scaled_norm(m: &FullCarModel, damping: &Mat8) -> f64 {
+    let row_sum = |mat: &Mat8, i: usize| (0..N_DOF).map(|k| (mat[(i, k)] / m.mass[(i, i)]).abs()).sum::<f64>();
+    let stiff: [f64; N_DOF] = std::array::from_fn(|i| row_sum(&m.stiffness, i));
+    let s = stiff.iter().copied().fold(0.0, f64::max).sqrt();
+    (0..N_DOF).map(|i| stiff[i] / s + row_sum(damping, i)).fold(s, f64::max)
 }
 
 /// r = (A h) y for the structured A = [[0, I], [-M^-1 K, -M^-1 C]]: the position rows are h times
@@ -234,21 +243,20 @@ fn exact_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     models: &LaneModels,
     x0: &State,
     rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
+) -> LaneResults {
     let system = discretise(prep, models);
     let road = &prep.road_half_steps;
     let mut x = *x0;
-    let mut dx = [V::ZERO; N_STATE];
-    let mut grid = GridRecord::new(prep, rec);
+    let mut grid = GridRecord::new(prep, rec, models.dense_proven(prep.dt_s()));
     // From exact rest on a road still flat the car stays exactly at rest: skipped, bit for bit.
     let at_rest = x0.iter().all(|s| s.0.iter().all(|v| v.to_bits() == 0));
     let first = if at_rest { prep.quiet_lead_in_steps() } else { 0 };
     grid.at_rest(0..first, &x);
     for k in first..prep.n_steps {
-        grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k], &mut dx);
+        grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k]);
         x = step(&system, &x, &road[2 * k], &road[2 * k + 2], prep.step_is_flat(k));
     }
-    grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps], &mut dx);
+    grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps]);
     // A discretisation that is not finite fails its lane as a run that blew up does.
     grid.finish(|l| system.broken[l] || !x.iter().all(|s| s.0[l].is_finite()))
 }
@@ -278,7 +286,7 @@ fn dispatch<R: Recorder>(
     models: &LaneModels,
     x0: &State,
     rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
+) -> LaneResults {
     let comfort = prep.comfort;
     match super::cpu::current() {
         #[cfg(target_arch = "x86_64")]
@@ -316,6 +324,6 @@ pub(super) fn simulate_traced(
     let designs = std::slice::from_ref(design);
     let models = LaneModels::new(prep, kind, designs);
     let x0 = x0.map(V::splat);
-    let (peaks, sums) = dispatch(kind, prep, &kc, &LaneDesigns::pack(designs), &models, &x0, &mut (trace, prep.dt_s()));
-    lane_response(prep, &peaks, &sums, 0, true)
+    let results = dispatch(kind, prep, &kc, &LaneDesigns::pack(designs), &models, &x0, &mut (trace, prep.dt_s()));
+    lane_response(prep, &results, 0, true)
 }

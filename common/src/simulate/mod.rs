@@ -4,11 +4,13 @@
 //!
 //! # Layout
 //! - [`scenario`]: car, road, speed and time grid; the road sampled once per scenario.
+//! - [`accuracy`]: the peaks at coarse steps against a fine-step solution (the accuracy table).
 //! - `lanes`: one value per SIMD lane, with element-wise arithmetic.
+//! - `dense`: the peaks between grid samples, from the cubic Hermite the integrator implies.
 //! - `kernel`: the equations of motion force by force, the RK4 kernel and its CPU dispatch.
 //! - `linear`: the exact path of the linear laws, lane by lane, and its CPU dispatch.
-//! - `peak` and `work`: the measured FMA peak of one core and the flops of one simulation, for
-//!   the Gflop/s of `coordinator bench`.
+//! - `peak` and `work`: independent FMA chains (the work `coordinator bench` times as the core's
+//!   peak) and the flops of one simulation, for the bench's Gflop/s.
 //! - [`cpu`]: which vector unit the kernels run on (the widest, or forced by `SUSPENSION_SIMD`).
 //! - `exact`: the exact integrator one design at a time through [`crate::model`]'s matrices: the
 //!   independent reference both kernels are checked against.
@@ -18,7 +20,9 @@
 //! every batch, on every worker. Products are fused only where written (`mul_add`, rounded once
 //! as IEEE 754 requires), never by the compiler, which keeps that true across CPUs.
 
+pub mod accuracy;
 pub mod cpu;
+mod dense;
 mod exact;
 mod kernel;
 mod lanes;
@@ -32,7 +36,7 @@ use serde::{Deserialize, Serialize};
 use crate::design::{SuspensionDesign, SuspensionKind};
 use crate::model::N_STATE;
 use crate::vehicle::{N_CORNERS, VehicleParams};
-pub use peak::fma_peak_flops;
+pub use peak::{FMA_CHAINS, fma_chain_flops, run_fma_chains};
 pub use scenario::{Integrator, PreparedScenario, Scenario, ScenarioError, SimSettings};
 pub use work::flops_per_simulation;
 
@@ -86,9 +90,10 @@ pub mod sums {
     pub const COUNT: usize = 7;
 }
 
-/// Peaks of the output channels over the time grid: max |value| (max value for actuator power),
-/// and (when the scenario asks for comfort metrics) the sums behind r.m.s. and VDV values.
-/// All NaN when the simulation did not stay finite.
+/// Peaks of the output channels over the simulated time: max |value| (max value for actuator
+/// power), refined between grid samples where the step resolves the design (module `dense`); and
+/// (when the scenario asks for comfort metrics) the sums behind r.m.s. and VDV values over the
+/// grid. All NaN when the simulation did not stay finite.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Response {
     pub peaks: [f64; N_CHANNELS],
@@ -97,6 +102,10 @@ pub struct Response {
     /// Grid points summed.
     pub samples: usize,
     pub dt_s: f64,
+    /// Bracketed peaks that kept their sampled value: the step did not resolve the design, or the
+    /// interpolant peaked implausibly high (a jump between samples).
+    #[serde(default)]
+    pub peak_fallbacks: u32,
 }
 
 /// Time histories of one simulation.

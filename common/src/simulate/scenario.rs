@@ -83,7 +83,7 @@ impl Scenario {
         let sampler = crate::road::RoadSampler::new(&self.road);
         let road_half_steps =
             (0..=2 * n_steps).map(|i| sampler.wheel_heights(&self.vehicle, self.speed_mps, i as f64 * half)).collect();
-        Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps, comfort: false })
+        Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps, comfort: false, dense_peaks: true })
     }
 }
 
@@ -100,6 +100,8 @@ pub struct PreparedScenario {
     pub(super) road_half_steps: Vec<[f64; N_CORNERS]>,
     /// Also compute the comfort sums (Wk filter, r.m.s., VDV); about 10 % more work per step.
     pub(crate) comfort: bool,
+    /// Refine the peaks between grid samples (module `dense`); off only to measure what that gains.
+    pub(crate) dense_peaks: bool,
 }
 
 impl PreparedScenario {
@@ -121,6 +123,17 @@ impl PreparedScenario {
     /// The same scenario, computing the comfort sums (Wk filter, r.m.s., VDV) or not.
     pub fn with_comfort(self, comfort: bool) -> Self {
         Self { comfort, ..self }
+    }
+
+    /// The same scenario with its peaks refined between grid samples (the default) or taken on
+    /// the grid alone, as before dense output (for the accuracy table).
+    pub fn with_dense_peaks(self, dense_peaks: bool) -> Self {
+        Self { dense_peaks, ..self }
+    }
+
+    /// Whether peaks are refined between grid samples.
+    pub fn dense_peaks(&self) -> bool {
+        self.dense_peaks
     }
 
     pub fn dt_s(&self) -> f64 {

@@ -12,7 +12,8 @@ use common::design::{DesignSpace, SuspensionKind};
 use common::metrics::{ConstraintSpec, Metric};
 use common::problems::{Diagnostic, Evaluation, Problem, ProblemSpec, Scores, SuspensionSpec};
 use common::simulate::{
-    Integrator, Scenario, SimSettings, check_integrator, flops_per_simulation, fma_peak_flops, simulate_batch,
+    FMA_CHAINS, Integrator, Scenario, SimSettings, check_integrator, flops_per_simulation, fma_chain_flops,
+    run_fma_chains, simulate_batch,
 };
 
 use coordinator::bus::ProblemShape;
@@ -36,6 +37,9 @@ enum Part {
     Fleet,
     /// Quality of `--pipeline N` against the default mode at equal evaluations; not part of `all`.
     Pipeline,
+    /// Peaks against a fine-step solution per law, integrator and step, with costs; not part of
+    /// `all` (about a minute).
+    Accuracy,
     All,
 }
 
@@ -74,50 +78,136 @@ fn target_per_second(kind: SuspensionKind) -> f64 {
     }
 }
 
+/// The FMA peak of this thread's vector unit, flop/s: the fastest of every chain count in
+/// [`FMA_CHAINS`] (enough chains for the unit's latency and ports, not so many that they spill),
+/// best of `repeat` runs each; and that chain count.
+fn fma_peak(repeat: usize) -> (f64, usize) {
+    let rounds = 20_000_000;
+    let mut best = (0.0, 0);
+    for &chains in &FMA_CHAINS {
+        // Fewer rounds for more chains: the same work in each.
+        let rounds = rounds * 4 / chains;
+        let seconds = (0..repeat.max(1))
+            .map(|_| {
+                let start = Instant::now();
+                std::hint::black_box(run_fma_chains(chains, rounds));
+                start.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min);
+        let flops = fma_chain_flops(chains, rounds) / seconds;
+        if flops > best.0 {
+            best = (flops, chains);
+        }
+    }
+    best
+}
+
+/// The CPU's model name as the kernel reports it (Linux), or "unknown CPU".
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|text| {
+            text.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, name)| name.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
 fn bench_simulator(args: &BenchArgs) -> Result<()> {
-    let peak = fma_peak_flops(20_000_000, args.repeat);
+    let variant = common::simulate::cpu::current();
+    let (peak_before, chains) = fma_peak(args.repeat);
     let scenario =
-        |integrator| Scenario { sim: SimSettings { integrator, ..SimSettings::default() }, ..Scenario::default() };
-    let steps = scenario(Integrator::Rk4).prepare()?.n_steps();
+        |integrator, dt_s| Scenario { sim: SimSettings { integrator, dt_s, ..SimSettings::default() }, ..Scenario::default() };
     println!(
-        "simulator: one thread on {}, road R1, 5 s at dt = 1 ms ({steps} steps), {} random designs per law, median of {}",
-        common::simulate::cpu::current().name(),
+        "simulator: one thread of {} on {}, road R1, 5 s, {} random designs per law, median of {}",
+        cpu_model(),
+        variant.name(),
         args.designs,
         args.repeat
     );
-    println!(
-        "measured FMA peak of this core: {:.1} Gflop/s (16 independent lane FMAs, best of {})",
-        peak / 1e9,
-        args.repeat
-    );
-    println!("| law | integrator | evaluations/s | us/evaluation | Gflop/s | of FMA peak | target |");
-    println!("|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
     let mut rng = RandomStream::new(2026);
     for kind in SuspensionKind::ALL {
         let space = DesignSpace::paper(kind);
         let designs: Vec<_> = (0..args.designs)
             .map(|_| space.decode(&space.variables().iter().map(|v| rng.uniform(v.lower, v.upper)).collect::<Vec<_>>()))
             .collect();
-        for integrator in [Integrator::Rk4, Integrator::Exact] {
+        for (integrator, dt_s) in [(Integrator::Rk4, 1e-3), (Integrator::Exact, 1e-3), (Integrator::Exact, 2e-3)] {
             if check_integrator(kind, integrator).is_err() {
                 continue;
             }
-            let prepared = scenario(integrator).prepare()?;
+            let prepared = scenario(integrator, dt_s).prepare()?;
             let seconds = median_seconds(args.repeat, || {
                 assert_eq!(simulate_batch(&prepared, kind, &designs).len(), designs.len());
             });
             let per_second = designs.len() as f64 / seconds;
-            let flops = per_second * flops_per_simulation(&prepared, kind);
-            println!(
-                "| {kind} | {} | {per_second:.0} | {:.1} | {:.1} | {:.0} % | >= {:.0} |",
-                integrator_name(integrator),
-                1e6 / per_second,
-                flops / 1e9,
-                100.0 * flops / peak,
-                target_per_second(kind)
-            );
+            rows.push((kind, integrator, dt_s, per_second, per_second * flops_per_simulation(&prepared, kind)));
         }
     }
+    // Measured again after the kernels, so that a clock that sped up meanwhile counts too.
+    let (peak_after, chains_after) = fma_peak(args.repeat);
+    let (peak, chains) = if peak_after > peak_before { (peak_after, chains_after) } else { (peak_before, chains) };
+    println!(
+        "measured FMA peak of this core on {}: {:.1} Gflop/s ({chains} independent lane vectors of {} FMAs, the fastest of {FMA_CHAINS:?}; before the kernels {:.1}, after {:.1})",
+        variant.name(),
+        peak / 1e9,
+        common::simulate::LANES,
+        peak_before / 1e9,
+        peak_after / 1e9
+    );
+    println!("| law | integrator | dt | evaluations/s | us/evaluation | Gflop/s | of FMA peak | target |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (kind, integrator, dt_s, per_second, flops) in rows {
+        println!(
+            "| {kind} | {} | {} ms | {per_second:.0} | {:.1} | {:.1} | {:.0} % | >= {:.0} |",
+            integrator_name(integrator),
+            dt_s * 1e3,
+            1e6 / per_second,
+            flops / 1e9,
+            100.0 * flops / peak,
+            target_per_second(kind)
+        );
+    }
+    Ok(())
+}
+
+/// The accuracy table of `common::simulate::accuracy` (the README's), with each case's cost on
+/// this core: µs per evaluation on R1 over `--designs` random designs, median of `--repeat`.
+fn bench_accuracy(args: &BenchArgs) -> Result<()> {
+    use common::simulate::accuracy::{AccuracySettings, accuracy_table, markdown, random_designs};
+    let settings = AccuracySettings::default();
+    let started = Instant::now();
+    let rows = accuracy_table(&settings)?;
+    let table_seconds = started.elapsed().as_secs_f64();
+    let mut costs = Vec::new();
+    for row in &rows {
+        let mut state = 2026;
+        let designs = random_designs(row.kind, args.designs, &mut state);
+        let scenario = Scenario {
+            sim: SimSettings { integrator: row.integrator, dt_s: row.dt_s, ..SimSettings::default() },
+            ..Scenario::default()
+        };
+        let prepared = scenario.prepare()?.with_dense_peaks(row.dense);
+        let seconds = median_seconds(args.repeat, || {
+            assert_eq!(simulate_batch(&prepared, row.kind, &designs).len(), designs.len());
+        });
+        costs.push(1e6 * seconds / designs.len() as f64);
+    }
+    println!(
+        "accuracy: every peak metric against the fine solution (exact path for passive and active, RK4 for semi-active, dt = {} s), {} random designs per road on R1-R7 and iso8608:C:1, {} s; cost: one thread of {} on {}, R1, {} designs, median of {}",
+        settings.fine_dt_s,
+        settings.designs_per_road,
+        settings.t_end_s,
+        cpu_model(),
+        common::simulate::cpu::current().name(),
+        args.designs,
+        args.repeat
+    );
+    let cost = |r: &common::simulate::accuracy::AccuracyRow| rows.iter().position(|x| x == r).map(|i| costs[i]);
+    print!("{}", markdown(&rows, &cost));
+    println!("(the table took {table_seconds:.1} s on {} threads)", settings.threads);
     Ok(())
 }
 
@@ -184,6 +274,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     if args.part == Part::Fleet {
         super::bench_fleet::bench_fleet(args.repeat.min(3))?;
+    }
+    if args.part == Part::Accuracy {
+        bench_accuracy(&args)?;
     }
     if args.part == Part::Pipeline {
         super::bench_pipeline::bench_pipeline()?;

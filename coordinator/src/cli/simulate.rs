@@ -46,6 +46,15 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     }
     // The objectives and constraints of the config file (the paper's by default); every metric too.
     let summary = DesignSummary::new(&response, &config.objectives.objectives, &config.objectives.constraints);
-    println!("{}", serde_json::to_string_pretty(&summary)?);
+    let mut json = serde_json::to_value(&summary)?;
+    // Which integrator and step gave these numbers, and how many peaks kept their grid value.
+    json["simulation"] = serde_json::json!({
+        "integrator": scenario.sim.integrator,
+        "dt_s": scenario.sim.dt_s,
+        "t_end_s": scenario.sim.t_end_s,
+        "dense_peaks": prepared.dense_peaks(),
+        "peak_fallbacks": response.peak_fallbacks,
+    });
+    println!("{}", serde_json::to_string_pretty(&json)?);
     Ok(())
 }
