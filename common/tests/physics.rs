@@ -452,9 +452,9 @@ fn peaks_are_refined_between_samples_only_where_the_step_resolves_the_design() {
             }
         }
     }
-    // At 8 ms no design is resolved (|λ h| may exceed 2): the exact path, exact at any step,
-    // keeps its grid samples as peaks, and says how many it kept.
-    let coarse = prepared(RoadProfile::default_double_bump(), 5.0, 8e-3, Integrator::Exact);
+    // At 40 ms the step does not resolve the wheel hop (|λ h| may exceed 2): the exact path, exact
+    // at any step, keeps its grid samples as peaks, and says how many it kept.
+    let coarse = prepared(RoadProfile::default_double_bump(), 5.0, 4e-2, Integrator::Exact);
     for kind in [SuspensionKind::Passive, SuspensionKind::Active] {
         let dense = run(&coarse, kind, &mid_with_gains());
         let sampled = run(&coarse.clone().with_dense_peaks(false), kind, &mid_with_gains());

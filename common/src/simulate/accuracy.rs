@@ -181,7 +181,7 @@ pub fn accuracy_table(settings: &AccuracySettings) -> Result<Vec<AccuracyRow>, S
                 fallbacks += f;
                 for &(e, metric) in errors {
                     // NaN (a failed simulation) counts as the worst.
-                    if !(e <= worst) {
+                    if e > worst || e.is_nan() {
                         (worst, worst_metric, worst_road) = (e, metric, roads[r].0.clone());
                     }
                     all.push(e);

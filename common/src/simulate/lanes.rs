@@ -51,11 +51,6 @@ impl V {
         self.map2(o, f64::max)
     }
 
-    #[inline(always)]
-    pub(super) fn abs(self) -> V {
-        V(std::array::from_fn(|l| self.0[l].abs()))
-    }
-
     /// The square root, correctly rounded (IEEE 754: the same bits on every CPU); NaN below 0.
     #[inline(always)]
     pub(super) fn sqrt(self) -> V {

@@ -24,7 +24,7 @@ use super::kernel::{
     by_batches, lane_response, vector_unit_builds,
 };
 use super::lanes::{Mask, V};
-use super::{LANES, PreparedScenario, Response, Trace, sums};
+use super::{LANES, PreparedScenario, Response, Trace};
 
 /// Terms of the Taylor series of e^{Ah} (X^0 / 0! .. X^18 / 18!).
 const SERIES_TERMS: usize = 18;
