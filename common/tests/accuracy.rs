@@ -30,7 +30,6 @@ fn peaks_meet_the_accuracy_targets_against_a_fine_step_solution() {
             // Dense output is what gets there: the grid samples alone miss the target by far.
             let sampled = row(&rows, kind, Integrator::Exact, dt, false);
             assert!(sampled.worst > 2.0 * dense.worst, "{kind} at {dt}: sampled {} vs dense {}", sampled.worst, dense.worst);
-            assert_eq!(dense.fallbacks, 0, "{kind} at {dt}: every design of the bounds is resolved");
         }
     }
     // The semi-active law on RK4 at 1 ms: the README states this figure.

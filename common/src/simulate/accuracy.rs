@@ -8,7 +8,9 @@ use crate::design::{DesignSpace, SuspensionDesign, SuspensionKind};
 use crate::metrics::Metric;
 use crate::road::{PRESETS, RoadProfile};
 
-use super::{Integrator, Response, Scenario, ScenarioError, SimSettings, check_integrator, simulate_batch};
+use super::{
+    Integrator, PreparedScenario, Response, Scenario, ScenarioError, SimSettings, check_integrator, simulate_batch,
+};
 
 /// What the table covers.
 #[derive(Clone, Debug, PartialEq)]
@@ -41,13 +43,16 @@ pub struct AccuracyRow {
     pub dt_s: f64,
     /// Peaks refined between samples (`false`: the largest grid sample, as before dense output).
     pub dense: bool,
-    /// The largest relative error of any peak metric of any design on any road.
+    /// The largest relative error of any peak metric of any design on any road, but those that
+    /// jump under the law ([`jumps`]).
     pub worst: f64,
     /// Where it was: metric and road.
     pub worst_metric: &'static str,
     pub worst_road: String,
     /// The 99th percentile of the relative errors (every metric of every design and road).
     pub p99: f64,
+    /// The largest relative error of the metrics that jump under the law (0 if none).
+    pub worst_jumping: f64,
     /// Bracketed peaks that kept their sampled value, summed over designs and roads.
     pub fallbacks: u64,
     /// Designs simulated (roads times designs per road).
@@ -103,13 +108,16 @@ pub fn relative_errors(coarse: &Response, fine: &Response, metrics: &[Metric]) -
         .collect()
 }
 
-/// One road's errors: per case (same order as `cases`), every relative error with its metric,
-/// and the fallbacks.
-type RoadErrors = Vec<(Vec<(f64, &'static str)>, u64)>;
-
-fn scenario(road: &RoadProfile, integrator: Integrator, dt_s: f64, t_end_s: f64) -> Scenario {
-    Scenario { road: road.clone(), sim: SimSettings { t_end_s, dt_s, integrator }, ..Scenario::default() }
+/// Metrics whose channel jumps under the law (the semi-active force switches between samples,
+/// and with it the body's and the pitch acceleration): their peaks depend on where the grid
+/// falls, so the table reports them apart.
+pub fn jumps(kind: SuspensionKind, metric: &str) -> bool {
+    kind == SuspensionKind::SemiActive && matches!(metric, "max_body_acc" | "max_pitch_acc")
 }
+
+/// Errors of one road and law: per case (same order as `cases`), every relative error with its
+/// metric, and the fallbacks.
+type RoadErrors = Vec<(Vec<(f64, &'static str)>, u64)>;
 
 /// The cases of one law: every integrator and step, sampled and dense.
 fn cases(kind: SuspensionKind, dts_s: &[f64]) -> Vec<(Integrator, f64, bool)> {
@@ -124,23 +132,45 @@ fn cases(kind: SuspensionKind, dts_s: &[f64]) -> Vec<(Integrator, f64, bool)> {
     cases
 }
 
+/// `prep` with another integrator (the road sampled once serves both).
+fn with_integrator(prep: &PreparedScenario, integrator: Integrator) -> PreparedScenario {
+    let mut scenario = prep.scenario.clone();
+    scenario.sim.integrator = integrator;
+    PreparedScenario { scenario, ..prep.clone() }
+}
+
+/// Every law's errors on one road: the road is sampled once per step.
 fn road_errors(
     settings: &AccuracySettings,
-    kind: SuspensionKind,
     road: &RoadProfile,
-    designs: &[SuspensionDesign],
-) -> Result<RoadErrors, ScenarioError> {
+    designs: &[Vec<SuspensionDesign>],
+) -> Result<Vec<RoadErrors>, ScenarioError> {
     let metrics = peak_metrics();
-    // The reference: exact for the linear laws, RK4 for the semi-active one, at the fine step.
-    let fine_integrator = integrators(kind)[0];
-    let fine = simulate_batch(&scenario(road, fine_integrator, settings.fine_dt_s, settings.t_end_s).prepare()?, kind, designs);
+    let prepare = |dt_s| {
+        Scenario {
+            road: road.clone(),
+            sim: SimSettings { t_end_s: settings.t_end_s, dt_s, integrator: Integrator::Exact },
+            ..Scenario::default()
+        }
+        .prepare()
+    };
+    let fine = prepare(settings.fine_dt_s)?;
+    let coarse: Vec<PreparedScenario> = settings.dts_s.iter().map(|&dt| prepare(dt)).collect::<Result<_, _>>()?;
     let mut out = Vec::new();
-    for (integrator, dt, dense) in cases(kind, &settings.dts_s) {
-        let prep = scenario(road, integrator, dt, settings.t_end_s).prepare()?.with_dense_peaks(dense);
-        let coarse = simulate_batch(&prep, kind, designs);
-        let errors: Vec<_> = coarse.iter().zip(&fine).flat_map(|(c, f)| relative_errors(c, f, &metrics)).collect();
-        let fallbacks = coarse.iter().map(|r| r.peak_fallbacks as u64).sum();
-        out.push((errors, fallbacks));
+    for (kind, designs) in SuspensionKind::ALL.into_iter().zip(designs) {
+        // The reference: exact for the linear laws, RK4 for the semi-active one, at the fine step.
+        let reference = simulate_batch(&with_integrator(&fine, integrators(kind)[0]), kind, designs);
+        let mut per_case = Vec::new();
+        for (integrator, dt, dense) in cases(kind, &settings.dts_s) {
+            let index = settings.dts_s.iter().position(|&d| d == dt).expect("a step of the settings");
+            let prep = with_integrator(&coarse[index], integrator).with_dense_peaks(dense);
+            let results = simulate_batch(&prep, kind, designs);
+            let errors: Vec<_> =
+                results.iter().zip(&reference).flat_map(|(c, f)| relative_errors(c, f, &metrics)).collect();
+            let fallbacks = results.iter().map(|r| r.peak_fallbacks as u64).sum();
+            per_case.push((errors, fallbacks));
+        }
+        out.push(per_case);
     }
     Ok(out)
 }
@@ -148,38 +178,46 @@ fn road_errors(
 /// The table: one row per law, integrator, step and peak rule.
 pub fn accuracy_table(settings: &AccuracySettings) -> Result<Vec<AccuracyRow>, ScenarioError> {
     let roads = roads();
-    let mut rows = Vec::new();
-    for kind in SuspensionKind::ALL {
-        let mut state = settings.seed ^ (kind as u64).wrapping_mul(0x5851_f42d_4c95_7f2d);
-        let designs: Vec<Vec<SuspensionDesign>> =
-            roads.iter().map(|_| random_designs(kind, settings.designs_per_road, &mut state)).collect();
-        // Roads in parallel, each thread taking every `threads`-th road.
-        let threads = settings.threads.clamp(1, roads.len());
-        let per_road: Vec<Result<RoadErrors, ScenarioError>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..threads)
-                .map(|t| {
-                    let (roads, designs) = (&roads, &designs);
-                    scope.spawn(move || {
-                        (t..roads.len())
-                            .step_by(threads)
-                            .map(|r| (r, road_errors(settings, kind, &roads[r].1, &designs[r])))
-                            .collect::<Vec<_>>()
-                    })
+    // designs[road][law], drawn in that order from one seeded stream.
+    let mut state = settings.seed;
+    let designs: Vec<Vec<Vec<SuspensionDesign>>> = roads
+        .iter()
+        .map(|_| SuspensionKind::ALL.iter().map(|&k| random_designs(k, settings.designs_per_road, &mut state)).collect())
+        .collect();
+    // Roads in parallel, each thread taking every `threads`-th road.
+    let threads = settings.threads.clamp(1, roads.len());
+    let per_road: Vec<Result<Vec<RoadErrors>, ScenarioError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let (roads, designs) = (&roads, &designs);
+                scope.spawn(move || {
+                    (t..roads.len())
+                        .step_by(threads)
+                        .map(|r| (r, road_errors(settings, &roads[r].1, &designs[r])))
+                        .collect::<Vec<_>>()
                 })
-                .collect();
-            let mut all: Vec<_> = handles.into_iter().flat_map(|h| h.join().expect("an accuracy thread")).collect();
-            all.sort_by_key(|(r, _)| *r);
-            all.into_iter().map(|(_, e)| e).collect()
-        });
-        let per_road = per_road.into_iter().collect::<Result<Vec<_>, _>>()?;
+            })
+            .collect();
+        let mut all: Vec<_> = handles.into_iter().flat_map(|h| h.join().expect("an accuracy thread")).collect();
+        all.sort_by_key(|(r, _)| *r);
+        all.into_iter().map(|(_, e)| e).collect()
+    });
+    let per_road = per_road.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let mut rows = Vec::new();
+    for (law, kind) in SuspensionKind::ALL.into_iter().enumerate() {
         for (i, (integrator, dt_s, dense)) in cases(kind, &settings.dts_s).into_iter().enumerate() {
             let mut all: Vec<f64> = Vec::new();
             let (mut worst, mut worst_metric, mut worst_road) = (0.0, "", String::new());
+            let mut worst_jumping = 0.0f64;
             let mut fallbacks = 0;
             for (r, road) in per_road.iter().enumerate() {
-                let (errors, f) = &road[i];
+                let (errors, f) = &road[law][i];
                 fallbacks += f;
                 for &(e, metric) in errors {
+                    if jumps(kind, metric) {
+                        worst_jumping = if e.is_nan() { e } else { worst_jumping.max(e) };
+                        continue;
+                    }
                     // NaN (a failed simulation) counts as the worst.
                     if e > worst || e.is_nan() {
                         (worst, worst_metric, worst_road) = (e, metric, roads[r].0.clone());
@@ -199,6 +237,7 @@ pub fn accuracy_table(settings: &AccuracySettings) -> Result<Vec<AccuracyRow>, S
                 worst_metric,
                 worst_road,
                 p99,
+                worst_jumping,
                 fallbacks,
                 evaluations,
             });
@@ -210,7 +249,7 @@ pub fn accuracy_table(settings: &AccuracySettings) -> Result<Vec<AccuracyRow>, S
 /// The table as Markdown (errors in %), with `cost` (µs per evaluation, if measured) per row.
 pub fn markdown(rows: &[AccuracyRow], cost: &dyn Fn(&AccuracyRow) -> Option<f64>) -> String {
     let mut s = String::from(
-        "| law | integrator | dt | peaks | worst error | where | 99th percentile | fallbacks | us/evaluation |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| law | integrator | dt | peaks | worst error | where | 99th percentile | body, pitch acc. (jumps) | fallbacks | us/evaluation |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let integrator = match r.integrator {
@@ -218,8 +257,10 @@ pub fn markdown(rows: &[AccuracyRow], cost: &dyn Fn(&AccuracyRow) -> Option<f64>
             Integrator::Exact => "exact",
         };
         let cost = cost(r).map_or("-".to_string(), |c| format!("{c:.1}"));
+        let jumping =
+            if r.kind == SuspensionKind::SemiActive { format!("{:.2} %", 100.0 * r.worst_jumping) } else { "-".into() };
         s += &format!(
-            "| {} | {integrator} | {} ms | {} | {:.4} % | {} on {} | {:.4} % | {} | {cost} |\n",
+            "| {} | {integrator} | {} ms | {} | {:.4} % | {} on {} | {:.4} % | {jumping} | {} | {cost} |\n",
             r.kind,
             r.dt_s * 1e3,
             if r.dense { "dense" } else { "sampled" },

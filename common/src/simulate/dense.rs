@@ -2,7 +2,7 @@
 //! actuator power). Between two grid samples y follows the interpolant the integrator implies: a
 //! cubic Hermite through the two samples and their time derivatives, the derivatives from the
 //! same force-by-force equations as the outputs (RK4: at its own states; the exact path: at its
-//! exact states, with the road's slope over the step, which its input is linear in). A sampled
+//! exact states), the road's slope from the parabola both integrators see over each step. A sampled
 //! peak is off by O(h^2); the cubic's peak by O(h^4).
 //!
 //! Cost: the refinement runs only where a sample raised a channel's running peak and the next
@@ -26,7 +26,7 @@ use crate::vehicle::{N_CORNERS, VehicleParams};
 
 use super::kernel::{KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, Outputs, State, moment};
 use super::lanes::{Mask, V, flat, flat_mut};
-use super::{Integrator, LANES, N_CHANNELS, PreparedScenario, channel};
+use super::{LANES, N_CHANNELS, PreparedScenario, channel};
 
 /// Largest balanced norm of A h (see `linear::scaled_norm`) at which the interpolant is trusted.
 /// It bounds |lambda h| of every mode; at 2 the cubic Hermite is still far inside RK4's stability
@@ -157,19 +157,13 @@ pub(super) fn bracket_peak(z: [V; 3], left: [V; 2], right: [V; 2]) -> (V, Mask) 
     (V::select(rejected, z[1], best), rejected)
 }
 
-/// The road's slope at both ends of step k (from t_k to t_k + h) under one corner, as the
-/// integrator sees the road: linear over the step (exact path), or the parabola through its
-/// three samples (RK4 reads the road at both ends and the middle).
+/// The road's slope at both ends of step k (from t_k to t_k + h) under one corner, as both
+/// integrators see the road: the parabola through its samples at both ends and the middle.
 #[inline(always)]
-pub(super) fn road_slopes(road_half_steps: &[[f64; N_CORNERS]], k: usize, corner: usize, h: f64, exact: bool) -> [f64; 2] {
+pub(super) fn road_slopes(road_half_steps: &[[f64; N_CORNERS]], k: usize, corner: usize, h: f64) -> [f64; 2] {
     let (u0, u_half, u1) =
         (road_half_steps[2 * k][corner], road_half_steps[2 * k + 1][corner], road_half_steps[2 * k + 2][corner]);
-    if exact {
-        let slope = (u1 - u0) / h;
-        [slope, slope]
-    } else {
-        [(4.0 * u_half - 3.0 * u0 - u1) / h, (3.0 * u1 - 4.0 * u_half + u0) / h]
-    }
+    [(4.0 * u_half - 3.0 * u0 - u1) / h, (3.0 * u1 - 4.0 * u_half + u0) / h]
 }
 
 /// The corner whose tyre deflection channel `c` is, if it is one.
@@ -255,7 +249,6 @@ impl Ring {
             }
         }
         let h = prep.dt_s();
-        let exact = prep.scenario.sim.integrator == Integrator::Exact;
         let (at_m, at_next) = (&self.grew[m % 2], &self.grew[(m + 1) % 2]);
         for c in 0..N_CHANNELS {
             let fell: Mask = std::array::from_fn(|l| at_m[c * LANES + l] && !at_next[c * LANES + l]);
@@ -266,8 +259,8 @@ impl Ring {
             let rate = slots.map(|s| self.rates[s][c]);
             let (mut left, mut right) = ([rate[0], rate[1]], [rate[1], rate[2]]);
             if let Some(corner) = tyre_corner(c) {
-                let before = road_slopes(&prep.road_half_steps, m - 1, corner, h, exact);
-                let after = road_slopes(&prep.road_half_steps, m, corner, h, exact);
+                let before = road_slopes(&prep.road_half_steps, m - 1, corner, h);
+                let after = road_slopes(&prep.road_half_steps, m, corner, h);
                 left = [left[0] - before[0], left[1] - before[1]];
                 right = [right[0] - after[0], right[1] - after[1]];
             }

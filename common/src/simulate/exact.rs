@@ -1,12 +1,13 @@
-//! Exact discretisation of a linear law, one design at a time (first-order hold of the road,
-//! nalgebra's matrix exponential of [`FullCarModel`]'s state space): an independent path through
+//! Exact discretisation of a linear law, one design at a time (the road quadratic over each step
+//! through its samples at both ends and the middle, nalgebra's matrix exponential of
+//! [`FullCarModel`]'s state space): an independent path through
 //! the model's matrices, the reference the RK4 kernel and the lane-wise exact path are checked
 //! against. Its peaks are refined between samples by the rule of `dense` (the same cubic), with
 //! the outputs' time derivatives taken from the matrices, not from the kernel's forces.
 
 use crate::design::{SuspensionDesign, SuspensionKind};
-use crate::model::{FullCarModel, N_DOF, Vec16, discretise_first_order_hold, dof};
-use super::dense::{bracket_peak, is_proven, tyre_corner};
+use crate::model::{FullCarModel, Mat16, Mat16x4, N_DOF, N_STATE, Vec16, dof};
+use super::dense::{bracket_peak, is_proven, road_slopes, tyre_corner};
 use super::lanes::V;
 use crate::vehicle::N_CORNERS;
 
@@ -17,7 +18,7 @@ use super::{N_CHANNELS, PreparedScenario, Response, channel, sums};
 pub(super) fn simulate_exact(prep: &PreparedScenario, kind: SuspensionKind, design: &SuspensionDesign) -> Response {
     let model = FullCarModel::new(&prep.scenario.vehicle, design);
     let (a, b) = model.state_space(kind);
-    let (phi, gamma_now, gamma_next) = discretise_first_order_hold(&a, &b, prep.dt_s());
+    let (phi, gamma_now, gamma_mid, gamma_next) = discretise_quadratic_hold(&a, &b, prep.dt_s());
     let damping = model.closed_loop_damping(kind);
     let mut x = Vec16::zeros();
     let mut outs = Vec::with_capacity(prep.n_steps + 1);
@@ -77,8 +78,9 @@ pub(super) fn simulate_exact(prep: &PreparedScenario, kind: SuspensionKind, desi
             tyre_sq[i] += out[c] * out[c];
         }
         if k < prep.n_steps {
+            let u_mid = nalgebra::Vector4::from(prep.road_half_steps[2 * k + 1]);
             let u_next = nalgebra::Vector4::from(prep.road_at_step(k + 1));
-            x = phi * x + gamma_now * u + gamma_next * u_next;
+            x = phi * x + gamma_now * u + gamma_mid * u_mid + gamma_next * u_next;
         }
     }
     let proven = is_proven(&model, kind, prep.dt_s());
@@ -110,8 +112,6 @@ fn dense_peaks(
     let mut peaks = [0.0f64; N_CHANNELS];
     let mut grew = [[false; N_CHANNELS]; 2];
     let mut fallbacks = 0;
-    // The road's slope over step k (the exact path's input is linear over each step).
-    let slope = |k: usize, corner: usize| (prep.road_at_step(k + 1)[corner] - prep.road_at_step(k)[corner]) / h;
     for (k, out) in outs.iter().enumerate() {
         for c in 0..N_CHANNELS {
             let z = if c == channel::ACTUATOR_POWER { out[c] } else { out[c].abs() };
@@ -130,8 +130,10 @@ fn dense_peaks(
             let sign = if c == channel::ACTUATOR_POWER { 1.0 } else { 1.0f64.copysign(outs[m][c]) };
             let (mut left, mut right) = ([rates[m - 1][c], rates[m][c]], [rates[m][c], rates[m + 1][c]]);
             if let Some(corner) = tyre_corner(c) {
-                left = left.map(|r| r - slope(m - 1, corner));
-                right = right.map(|r| r - slope(m, corner));
+                let (before, after) =
+                    (road_slopes(&prep.road_half_steps, m - 1, corner, h), road_slopes(&prep.road_half_steps, m, corner, h));
+                left = [left[0] - before[0], left[1] - before[1]];
+                right = [right[0] - after[0], right[1] - after[1]];
             }
             let z = [m - 1, m, m + 1].map(|j| V::splat(sign * outs[j][c]));
             let scaled = |r: [f64; 2]| r.map(|r| V::splat(r * (sign * h)));
@@ -144,4 +146,28 @@ fn dense_peaks(
         }
     }
     (peaks, fallbacks)
+}
+
+/// Φ, Γ_now, Γ_mid, Γ_next of x' = A x + B u over a step h with u quadratic through u(0),
+/// u(h/2), u(h): van Loan's augmented exponential e^M, M = [[A h, B h, 0, 0], [0, 0, I, 0],
+/// [0, 0, 0, I], [0, 0, 0, 0]], whose first block row is [Φ, Γ_1, Γ_2, Γ_3] with Γ_j = Ψ_j B h,
+/// Ψ_j = Σ_k (A h)^k / (k + j)!; the quadratic's coefficients then weigh them (see `linear`).
+pub(super) fn discretise_quadratic_hold(a: &Mat16, b: &Mat16x4, h: f64) -> (Mat16, Mat16x4, Mat16x4, Mat16x4) {
+    let n = N_STATE + 3 * N_CORNERS;
+    let mut aug = nalgebra::DMatrix::<f64>::zeros(n, n);
+    for i in 0..N_STATE {
+        for j in 0..N_STATE {
+            aug[(i, j)] = a[(i, j)] * h;
+        }
+        for j in 0..N_CORNERS {
+            aug[(i, N_STATE + j)] = b[(i, j)] * h;
+        }
+    }
+    for j in 0..2 * N_CORNERS {
+        aug[(N_STATE + j, N_STATE + N_CORNERS + j)] = 1.0;
+    }
+    let e = aug.exp();
+    let block = |k: usize| Mat16x4::from_fn(|i, j| e[(i, N_STATE + k * N_CORNERS + j)]);
+    let (g1, g2, g3) = (block(0), block(1), block(2));
+    (Mat16::from_fn(|i, j| e[(i, j)]), g1 - g2 * 3.0 + g3 * 4.0, g2 * 4.0 - g3 * 8.0, g3 * 4.0 - g2)
 }

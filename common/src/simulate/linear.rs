@@ -1,12 +1,15 @@
-//! The fast exact path of the linear laws (passive, active): each design's exact first-order-hold
-//! discretisation, then one 16x16 matrix-vector product per step, [`LANES`] designs per vector.
+//! The fast exact path of the linear laws (passive, active): each design's exact discretisation
+//! for a road quadratic over each step, then one 16x16 matrix-vector product per step, [`LANES`]
+//! designs per vector.
 //!
-//! - The discretisation (Φ = e^{Ah} and the two input matrices of a road linear over each step) is
-//!   a fixed Taylor series of 18 terms, computed lane by lane. It is used only where a balanced
+//! - The discretisation (Φ = e^{Ah} and the three input matrices of a road quadratic over each
+//!   step, through its samples at both ends and the middle: the points RK4 reads; a road linear
+//!   between grid samples cost up to 0.9 % on peaks at 2 ms) is a fixed Taylor series of 18
+//!   terms, computed lane by lane. It is used only where a balanced
 //!   norm of A h proves the terms left out below 3e-17; any other design (a large dt, say) is
 //!   discretised on its own by the reference's matrix exponential. Which route a design takes
 //!   depends only on the design, never on its batch.
-//! - Steps whose road input is exactly zero at both ends skip the input terms, and a car at rest
+//! - Steps whose road input is exactly zero at all three points skip the input terms, and a car at rest
 //!   skips the road's quiet lead-in, as the RK4 kernel does.
 //! - The outputs come from the same force-by-force right-hand side as RK4's, so the channels mean
 //!   the same in both integrators.
@@ -38,12 +41,14 @@ type Square = [[V; N_STATE]; N_STATE];
 /// The velocity rows of A h: -h M^-1 K (on positions) and -h M^-1 C (on velocities), [row][column].
 type Half = [[V; N_DOF]; N_DOF];
 
-/// The discretised systems of up to [`LANES`] designs: x_{k+1} = Φ x_k + Γ_now u_k + Γ_next u_{k+1}.
+/// The discretised systems of up to [`LANES`] designs:
+/// x_{k+1} = Φ x_k + Γ_now u_k + Γ_mid u_{k+1/2} + Γ_next u_{k+1}.
 pub(super) struct LaneSystem {
     /// Φ by columns (phi[j][i] = Φ_ij): a step adds column j times x_j into 16 running sums.
     phi: Square,
-    /// Γ_now and Γ_next by columns, one per corner.
+    /// Γ_now, Γ_mid and Γ_next by columns, one per corner.
     gamma_now: [[V; N_STATE]; N_CORNERS],
+    gamma_mid: [[V; N_STATE]; N_CORNERS],
     gamma_next: [[V; N_STATE]; N_CORNERS],
     /// Lanes whose discretisation is not finite: they report NaN.
     broken: [bool; LANES],
@@ -126,9 +131,11 @@ fn inverse_factorial(n: usize) -> f64 {
     1.0 / (1..=n).map(|i| i as f64).product::<f64>()
 }
 
-/// Φ, Γ_now and Γ_next of every lane. With X = A h and Ψ_j = Σ_k X^k / (k + j)!:
-/// Φ = I + X Ψ_1, Γ_1 = Ψ_1 B h, Γ_2 = Ψ_2 B h, Γ_now = Γ_1 - Γ_2, Γ_next = Γ_2 (van Loan's blocks
-/// of the augmented exponential, as in [`crate::model::discretise_first_order_hold`]).
+/// Φ and the Γs of every lane, for a road quadratic over each step through its samples at both
+/// ends and the middle (the points RK4 reads). With X = A h, Ψ_j = Σ_k X^k / (k + j)! and
+/// Γ_j = Ψ_j B h: Φ = I + X Ψ_1, Γ_now = Γ_1 - 3 Γ_2 + 4 Γ_3, Γ_mid = 4 Γ_2 - 8 Γ_3,
+/// Γ_next = 4 Γ_3 - Γ_2 (van Loan's blocks of the augmented exponential, as in
+/// `exact::discretise_quadratic_hold`).
 #[inline(always)]
 fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
     let h = prep.dt_s();
@@ -137,11 +144,14 @@ fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
     for (i, row) in psi.iter_mut().enumerate() {
         row[i] = V::splat(inverse_factorial(SERIES_TERMS));
     }
-    let mut psi2 = psi;
+    let (mut psi2, mut psi3) = (psi, psi);
     for j in (1..SERIES_TERMS).rev() {
         psi = times_ah(h, &on_positions, &on_velocities, &psi);
         for (i, row) in psi.iter_mut().enumerate() {
             row[i] = row[i] + inverse_factorial(j);
+        }
+        if j == 3 {
+            psi3 = psi;
         }
         if j == 2 {
             psi2 = psi;
@@ -156,11 +166,16 @@ fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
     let column =
         |m: &Square, c: usize| -> [V; N_STATE] { std::array::from_fn(|i| m[i][N_DOF + dof::WHEELS[c]] * input) };
     let gamma1: [[V; N_STATE]; N_CORNERS] = std::array::from_fn(|c| column(&psi, c));
-    let gamma_next: [[V; N_STATE]; N_CORNERS] = std::array::from_fn(|c| column(&psi2, c));
+    let gamma2: [[V; N_STATE]; N_CORNERS] = std::array::from_fn(|c| column(&psi2, c));
+    let gamma3: [[V; N_STATE]; N_CORNERS] = std::array::from_fn(|c| column(&psi3, c));
+    let each = |f: &dyn Fn(V, V, V) -> V| -> [[V; N_STATE]; N_CORNERS] {
+        std::array::from_fn(|c| std::array::from_fn(|i| f(gamma1[c][i], gamma2[c][i], gamma3[c][i])))
+    };
     let mut system = LaneSystem {
         phi: std::array::from_fn(|j| std::array::from_fn(|i| phi_rows[i][j])),
-        gamma_now: std::array::from_fn(|c| std::array::from_fn(|i| gamma1[c][i] - gamma_next[c][i])),
-        gamma_next,
+        gamma_now: each(&|g1, g2, g3| g1 - g2 * 3.0 + g3 * 4.0),
+        gamma_mid: each(&|_, g2, g3| g2 * 4.0 - g3 * 8.0),
+        gamma_next: each(&|_, g2, g3| g3 * 4.0 - g2),
         broken: [false; LANES],
     };
     for l in 0..LANES {
@@ -171,6 +186,7 @@ fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
             .phi
             .iter()
             .chain(&system.gamma_now)
+            .chain(&system.gamma_mid)
             .chain(&system.gamma_next)
             .all(|c| c.iter().all(|v| v.0[l].is_finite()));
         system.broken[l] = !finite;
@@ -182,7 +198,7 @@ fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
 #[inline(never)]
 fn reference_route(system: &mut LaneSystem, models: &LaneModels, l: usize, h: f64) {
     let (a, b) = models.models[l].state_space(models.kind);
-    let (phi, gamma_now, gamma_next) = crate::model::discretise_first_order_hold(&a, &b, h);
+    let (phi, gamma_now, gamma_mid, gamma_next) = super::exact::discretise_quadratic_hold(&a, &b, h);
     for j in 0..N_STATE {
         for i in 0..N_STATE {
             system.phi[j][i].0[l] = phi[(i, j)];
@@ -191,16 +207,18 @@ fn reference_route(system: &mut LaneSystem, models: &LaneModels, l: usize, h: f6
     for c in 0..N_CORNERS {
         for i in 0..N_STATE {
             system.gamma_now[c][i].0[l] = gamma_now[(i, c)];
+            system.gamma_mid[c][i].0[l] = gamma_mid[(i, c)];
             system.gamma_next[c][i].0[l] = gamma_next[(i, c)];
         }
     }
 }
 
-/// One step: Φ x, plus the input terms unless the road is exactly flat at both ends of the step
+/// One step: Φ x, plus the input terms unless the road is exactly flat at the step's three points
 /// (then they are exactly zero and skipped). Row i sums its terms in column order, one rounding
 /// each (written over whole lane arrays so the compiler keeps one vector per state).
 #[inline(always)]
-fn step(system: &LaneSystem, x: &State, u_now: &[f64; N_CORNERS], u_next: &[f64; N_CORNERS], flat: bool) -> State {
+fn step(system: &LaneSystem, x: &State, u: [&[f64; N_CORNERS]; 3], flat: bool) -> State {
+    let [u_now, u_mid, u_next] = u;
     let mut acc = [V::ZERO; N_STATE];
     add_column(&mut acc, &system.phi[0], x[0], true);
     for (column, &x_j) in system.phi.iter().zip(x).skip(1) {
@@ -208,6 +226,9 @@ fn step(system: &LaneSystem, x: &State, u_now: &[f64; N_CORNERS], u_next: &[f64;
     }
     if !flat {
         for (column, &u) in system.gamma_now.iter().zip(u_now) {
+            add_column(&mut acc, column, V::splat(u), false);
+        }
+        for (column, &u) in system.gamma_mid.iter().zip(u_mid) {
             add_column(&mut acc, column, V::splat(u), false);
         }
         for (column, &u) in system.gamma_next.iter().zip(u_next) {
@@ -254,7 +275,7 @@ fn exact_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     grid.at_rest(0..first, &x);
     for k in first..prep.n_steps {
         grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k]);
-        x = step(&system, &x, &road[2 * k], &road[2 * k + 2], prep.step_is_flat(k));
+        x = step(&system, &x, [&road[2 * k], &road[2 * k + 1], &road[2 * k + 2]], prep.step_is_flat(k));
     }
     grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps]);
     // A discretisation that is not finite fails its lane as a run that blew up does.

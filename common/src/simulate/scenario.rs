@@ -13,8 +13,9 @@ pub enum Integrator {
     /// Classical fixed-step Runge-Kutta 4 (all laws).
     #[default]
     Rk4,
-    /// Exact discretisation with a first-order-hold road input (passive and active only): the
-    /// matrix exponential of each design, then one matrix-vector product per step.
+    /// Exact discretisation with the road quadratic over each step through its samples at both
+    /// ends and the middle (passive and active only): the matrix exponential of each design, then
+    /// one matrix-vector product per step.
     Exact,
 }
 
@@ -145,10 +146,10 @@ impl PreparedScenario {
         self.road_half_steps[2 * k]
     }
 
-    /// Whether step k (from t_k to t_k + dt) sees an exactly flat road at both ends, where the exact
-    /// path skips its input terms.
+    /// Whether step k (from t_k to t_k + dt) sees an exactly flat road at both ends and in the
+    /// middle, where the exact path skips its input terms.
     pub fn step_is_flat(&self, k: usize) -> bool {
-        [2 * k, 2 * k + 2].iter().all(|&i| self.road_half_steps[i].iter().all(|&h| h == 0.0))
+        self.road_half_steps[2 * k..=2 * k + 2].iter().all(|u| u.iter().all(|&h| h == 0.0))
     }
 
     /// The number of leading steps whose road input is exactly zero at every point a step reads

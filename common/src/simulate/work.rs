@@ -26,10 +26,11 @@ pub fn flops_per_simulation(prep: &PreparedScenario, kind: SuspensionKind) -> f6
     match prep.scenario().sim.integrator {
         // Four right-hand sides, three stage states (16 FMAs each) and the weighted sum (16 x 6).
         Integrator::Rk4 => steps * (4.0 * rhs + 3.0 * 32.0 + 96.0) + rhs,
-        // Outputs, then Φ x (256 FMAs), plus Γ u (128 FMAs) where the road is not flat.
+        // Outputs, then Φ x (256 FMAs), plus Γ u (three road points: 192 FMAs) where the road is
+        // not flat.
         Integrator::Exact => {
             let live = (lead_in..prep.n_steps()).filter(|&k| !prep.step_is_flat(k)).count() as f64;
-            steps * (rhs + 512.0) + live * 256.0 + rhs
+            steps * (rhs + 512.0) + live * 384.0 + rhs
         }
     }
 }
