@@ -7,7 +7,13 @@ use common::design::SuspensionKind;
 use common::simulate::Integrator;
 use common::simulate::accuracy::{AccuracyRow, AccuracySettings, accuracy_table, markdown};
 
-fn row<'a>(rows: &'a [AccuracyRow], kind: SuspensionKind, integrator: Integrator, dt_s: f64, dense: bool) -> &'a AccuracyRow {
+fn row<'a>(
+    rows: &'a [AccuracyRow],
+    kind: SuspensionKind,
+    integrator: Integrator,
+    dt_s: f64,
+    dense: bool,
+) -> &'a AccuracyRow {
     rows.iter()
         .find(|r| r.kind == kind && r.integrator == integrator && r.dt_s == dt_s && r.dense == dense)
         .unwrap_or_else(|| panic!("no row for {kind} {integrator:?} {dt_s} dense {dense}"))
@@ -36,10 +42,20 @@ fn peaks_meet_the_accuracy_targets_against_a_fine_step_solution() {
             // Dense output is what gets there: the grid samples alone miss by far.
             let dense = row(&rows, kind, Integrator::Exact, dt, true);
             let sampled = row(&rows, kind, Integrator::Exact, dt, false);
-            assert!(sampled.worst > 4.0 * dense.worst, "{kind} at {dt}: sampled {} vs dense {}", sampled.worst, dense.worst);
+            assert!(
+                sampled.worst > 4.0 * dense.worst,
+                "{kind} at {dt}: sampled {} vs dense {}",
+                sampled.worst,
+                dense.worst
+            );
             // RK4 with dense output is as close at these steps.
             let rk4 = row(&rows, kind, Integrator::Rk4, dt, true);
-            assert!(rk4.worst <= 1.5 * dense.worst + 1e-5, "{kind} RK4 at {dt}: {} vs exact {}", rk4.worst, dense.worst);
+            assert!(
+                rk4.worst <= 1.5 * dense.worst + 1e-5,
+                "{kind} RK4 at {dt}: {} vs exact {}",
+                rk4.worst,
+                dense.worst
+            );
         }
     }
     // The semi-active law on RK4, stated in the README: its force switches between samples, so

@@ -31,7 +31,14 @@ pub struct AccuracySettings {
 
 impl Default for AccuracySettings {
     fn default() -> Self {
-        Self { designs_per_road: 64, seed: 25, fine_dt_s: 1e-5, t_end_s: 5.0, dts_s: vec![5e-4, 1e-3, 2e-3], threads: 2 }
+        Self {
+            designs_per_road: 64,
+            seed: 25,
+            fine_dt_s: 1e-5,
+            t_end_s: 5.0,
+            dts_s: vec![5e-4, 1e-3, 2e-3],
+            threads: 2,
+        }
     }
 }
 
@@ -182,7 +189,9 @@ pub fn accuracy_table(settings: &AccuracySettings) -> Result<Vec<AccuracyRow>, S
     let mut state = settings.seed;
     let designs: Vec<Vec<Vec<SuspensionDesign>>> = roads
         .iter()
-        .map(|_| SuspensionKind::ALL.iter().map(|&k| random_designs(k, settings.designs_per_road, &mut state)).collect())
+        .map(|_| {
+            SuspensionKind::ALL.iter().map(|&k| random_designs(k, settings.designs_per_road, &mut state)).collect()
+        })
         .collect();
     // Roads in parallel, each thread taking every `threads`-th road.
     let threads = settings.threads.clamp(1, roads.len());

@@ -52,7 +52,12 @@ pub(super) fn norm_is_small(model: &FullCarModel, damping: &Mat8, h: f64) -> boo
 }
 
 /// [`is_proven`] for up to [`LANES`] designs (empty lanes repeat the last one).
-pub(super) fn proven_lanes(vehicle: &VehicleParams, kind: SuspensionKind, designs: &[SuspensionDesign], h: f64) -> Mask {
+pub(super) fn proven_lanes(
+    vehicle: &VehicleParams,
+    kind: SuspensionKind,
+    designs: &[SuspensionDesign],
+    h: f64,
+) -> Mask {
     std::array::from_fn(|l| is_proven(&FullCarModel::new(vehicle, &designs[l.min(designs.len() - 1)]), kind, h))
 }
 
@@ -271,8 +276,7 @@ impl Ring {
                 V(std::array::from_fn(|l| 1.0f64.copysign(y[1].0[l])))
             };
             let step = sign * h;
-            let (best, rejected) =
-                bracket_peak(y.map(|v| v * sign), left.map(|r| r * step), right.map(|r| r * step));
+            let (best, rejected) = bracket_peak(y.map(|v| v * sign), left.map(|r| r * step), right.map(|r| r * step));
             for l in 0..LANES {
                 if !fell[l] {
                     continue;

@@ -5,10 +5,10 @@
 //! against. Its peaks are refined between samples by the rule of `dense` (the same cubic), with
 //! the outputs' time derivatives taken from the matrices, not from the kernel's forces.
 
-use crate::design::{SuspensionDesign, SuspensionKind};
-use crate::model::{FullCarModel, Mat16, Mat16x4, N_DOF, N_STATE, Vec16, dof};
 use super::dense::{bracket_peak, is_proven, road_slopes, tyre_corner};
 use super::lanes::V;
+use crate::design::{SuspensionDesign, SuspensionKind};
+use crate::model::{FullCarModel, Mat16, Mat16x4, N_DOF, N_STATE, Vec16, dof};
 use crate::vehicle::N_CORNERS;
 
 use super::{N_CHANNELS, PreparedScenario, Response, channel, sums};
@@ -130,8 +130,10 @@ fn dense_peaks(
             let sign = if c == channel::ACTUATOR_POWER { 1.0 } else { 1.0f64.copysign(outs[m][c]) };
             let (mut left, mut right) = ([rates[m - 1][c], rates[m][c]], [rates[m][c], rates[m + 1][c]]);
             if let Some(corner) = tyre_corner(c) {
-                let (before, after) =
-                    (road_slopes(&prep.road_half_steps, m - 1, corner, h), road_slopes(&prep.road_half_steps, m, corner, h));
+                let (before, after) = (
+                    road_slopes(&prep.road_half_steps, m - 1, corner, h),
+                    road_slopes(&prep.road_half_steps, m, corner, h),
+                );
                 left = [left[0] - before[0], left[1] - before[1]];
                 right = [right[0] - after[0], right[1] - after[1]];
             }

@@ -118,8 +118,10 @@ fn cpu_model() -> String {
 fn bench_simulator(args: &BenchArgs) -> Result<()> {
     let variant = common::simulate::cpu::current();
     let (peak_before, chains) = fma_peak(args.repeat);
-    let scenario =
-        |integrator, dt_s| Scenario { sim: SimSettings { integrator, dt_s, ..SimSettings::default() }, ..Scenario::default() };
+    let scenario = |integrator, dt_s| Scenario {
+        sim: SimSettings { integrator, dt_s, ..SimSettings::default() },
+        ..Scenario::default()
+    };
     println!(
         "simulator: one thread of {} on {}, road R1, 5 s, {} random designs per law, median of {}",
         cpu_model(),
