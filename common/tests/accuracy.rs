@@ -7,13 +7,7 @@ use common::design::SuspensionKind;
 use common::simulate::Integrator;
 use common::simulate::accuracy::{AccuracyRow, AccuracySettings, accuracy_table, markdown};
 
-fn row<'a>(
-    rows: &'a [AccuracyRow],
-    kind: SuspensionKind,
-    integrator: Integrator,
-    dt_s: f64,
-    dense: bool,
-) -> &'a AccuracyRow {
+fn row(rows: &[AccuracyRow], kind: SuspensionKind, integrator: Integrator, dt_s: f64, dense: bool) -> &AccuracyRow {
     rows.iter()
         .find(|r| r.kind == kind && r.integrator == integrator && r.dt_s == dt_s && r.dense == dense)
         .unwrap_or_else(|| panic!("no row for {kind} {integrator:?} {dt_s} dense {dense}"))

@@ -212,7 +212,7 @@ impl Ring {
     #[inline(always)]
     pub(super) fn update_peaks(&mut self, peaks: &mut Outputs, k: usize) -> bool {
         let [even, odd] = &mut self.grew;
-        let (now, before) = if k % 2 == 0 { (even, &*odd) } else { (odd, &*even) };
+        let (now, before) = if k.is_multiple_of(2) { (even, &*odd) } else { (odd, &*even) };
         let (peaks, out) = (flat_mut(peaks), flat(&self.outs[k % 3]));
         // Every channel but the last (actuator power) peaks in absolute value.
         let split = channel::ACTUATOR_POWER * LANES;
