@@ -1,12 +1,15 @@
-//! The fast exact path of the linear laws (passive, active): each design's exact first-order-hold
-//! discretisation, then one 16x16 matrix-vector product per step, [`LANES`] designs per vector.
+//! The fast exact path of the linear laws (passive, active): each design's exact discretisation
+//! for a road quadratic over each step, then one 16x16 matrix-vector product per step, [`LANES`]
+//! designs per vector.
 //!
-//! - The discretisation (Φ = e^{Ah} and the two input matrices of a road linear over each step) is
-//!   a fixed Taylor series of 18 terms, computed lane by lane. It is used only where a balanced
+//! - The discretisation (Φ = e^{Ah} and the three input matrices of a road quadratic over each
+//!   step, through its samples at both ends and the middle: the points RK4 reads; a road linear
+//!   between grid samples cost up to 0.9 % on peaks at 2 ms) is a fixed Taylor series of 18
+//!   terms, computed lane by lane. It is used only where a balanced
 //!   norm of A h proves the terms left out below 3e-17; any other design (a large dt, say) is
 //!   discretised on its own by the reference's matrix exponential. Which route a design takes
 //!   depends only on the design, never on its batch.
-//! - Steps whose road input is exactly zero at both ends skip the input terms, and a car at rest
+//! - Steps whose road input is exactly zero at all three points skip the input terms, and a car at rest
 //!   skips the road's quiet lead-in, as the RK4 kernel does.
 //! - The outputs come from the same force-by-force right-hand side as RK4's, so the channels mean
 //!   the same in both integrators.
@@ -20,11 +23,11 @@ use crate::vehicle::N_CORNERS;
 
 use super::cpu::SimdVariant;
 use super::kernel::{
-    GridRecord, KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, NoRecorder, Outputs, Recorder, State, by_batches,
-    lane_response, vector_unit_builds,
+    GridRecord, KernelConsts, LAW_ACTIVE, LAW_PASSIVE, LaneDesigns, LaneResults, NoRecorder, Recorder, State,
+    by_batches, lane_response, vector_unit_builds,
 };
-use super::lanes::V;
-use super::{LANES, PreparedScenario, Response, Trace, sums};
+use super::lanes::{Mask, V};
+use super::{LANES, PreparedScenario, Response, Trace};
 
 /// Terms of the Taylor series of e^{Ah} (X^0 / 0! .. X^18 / 18!).
 const SERIES_TERMS: usize = 18;
@@ -38,12 +41,14 @@ type Square = [[V; N_STATE]; N_STATE];
 /// The velocity rows of A h: -h M^-1 K (on positions) and -h M^-1 C (on velocities), [row][column].
 type Half = [[V; N_DOF]; N_DOF];
 
-/// The discretised systems of up to [`LANES`] designs: x_{k+1} = Φ x_k + Γ_now u_k + Γ_next u_{k+1}.
+/// The discretised systems of up to [`LANES`] designs:
+/// x_{k+1} = Φ x_k + Γ_now u_k + Γ_mid u_{k+1/2} + Γ_next u_{k+1}.
 pub(super) struct LaneSystem {
     /// Φ by columns (phi[j][i] = Φ_ij): a step adds column j times x_j into 16 running sums.
     phi: Square,
-    /// Γ_now and Γ_next by columns, one per corner.
+    /// Γ_now, Γ_mid and Γ_next by columns, one per corner.
     gamma_now: [[V; N_STATE]; N_CORNERS],
+    gamma_mid: [[V; N_STATE]; N_CORNERS],
     gamma_next: [[V; N_STATE]; N_CORNERS],
     /// Lanes whose discretisation is not finite: they report NaN.
     broken: [bool; LANES],
@@ -80,18 +85,27 @@ impl LaneModels {
         )
     }
 
-    /// Whether the series is accurate for lane `l`: the ∞-norm of A h after scaling the positions
-    /// by s = sqrt(max row sum of |M^-1 K|) (which balances the two blocks) is at most
+    /// Whether the series is accurate for lane `l`: [`scaled_norm`] times h is at most
     /// [`MAX_SCALED_NORM`]. Infinite entries fail the test; a NaN entry gives a Φ that is not
     /// finite, so either way such a lane reports NaN.
     fn series_is_accurate(&self, l: usize, h: f64) -> bool {
-        let (m, damping) = (&self.models[l], &self.damping[l]);
-        let row_sum = |mat: &Mat8, i: usize| (0..N_DOF).map(|k| (mat[(i, k)] / m.mass[(i, i)]).abs()).sum::<f64>();
-        let stiff: [f64; N_DOF] = std::array::from_fn(|i| row_sum(&m.stiffness, i));
-        let s = stiff.iter().copied().fold(0.0, f64::max).sqrt();
-        let norm = (0..N_DOF).map(|i| stiff[i] / s + row_sum(damping, i)).fold(s, f64::max) * h;
-        norm <= MAX_SCALED_NORM
+        scaled_norm(&self.models[l], &self.damping[l]) * h <= MAX_SCALED_NORM
     }
+
+    /// The lanes whose peaks are refined between samples (`dense`).
+    fn dense_proven(&self, h: f64) -> Mask {
+        std::array::from_fn(|l| super::dense::norm_is_small(&self.models[l], &self.damping[l], h))
+    }
+}
+
+/// The ∞-norm of A (per second) after scaling the positions by s = sqrt(max row sum of |M^-1 K|),
+/// which balances the two blocks: it bounds |λ| of every mode, so times h it says how well a step
+/// resolves the design.
+pub(super) fn scaled_norm(m: &FullCarModel, damping: &Mat8) -> f64 {
+    let row_sum = |mat: &Mat8, i: usize| (0..N_DOF).map(|k| (mat[(i, k)] / m.mass[(i, i)]).abs()).sum::<f64>();
+    let stiff: [f64; N_DOF] = std::array::from_fn(|i| row_sum(&m.stiffness, i));
+    let s = stiff.iter().copied().fold(0.0, f64::max).sqrt();
+    (0..N_DOF).map(|i| stiff[i] / s + row_sum(damping, i)).fold(s, f64::max)
 }
 
 /// r = (A h) y for the structured A = [[0, I], [-M^-1 K, -M^-1 C]]: the position rows are h times
@@ -117,9 +131,11 @@ fn inverse_factorial(n: usize) -> f64 {
     1.0 / (1..=n).map(|i| i as f64).product::<f64>()
 }
 
-/// Φ, Γ_now and Γ_next of every lane. With X = A h and Ψ_j = Σ_k X^k / (k + j)!:
-/// Φ = I + X Ψ_1, Γ_1 = Ψ_1 B h, Γ_2 = Ψ_2 B h, Γ_now = Γ_1 - Γ_2, Γ_next = Γ_2 (van Loan's blocks
-/// of the augmented exponential, as in [`crate::model::discretise_first_order_hold`]).
+/// Φ and the Γs of every lane, for a road quadratic over each step through its samples at both
+/// ends and the middle (the points RK4 reads). With X = A h, Ψ_j = Σ_k X^k / (k + j)! and
+/// Γ_j = Ψ_j B h: Φ = I + X Ψ_1, Γ_now = Γ_1 - 3 Γ_2 + 4 Γ_3, Γ_mid = 4 Γ_2 - 8 Γ_3,
+/// Γ_next = 4 Γ_3 - Γ_2 (van Loan's blocks of the augmented exponential, as in
+/// `exact::discretise_quadratic_hold`).
 #[inline(always)]
 fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
     let h = prep.dt_s();
@@ -128,11 +144,14 @@ fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
     for (i, row) in psi.iter_mut().enumerate() {
         row[i] = V::splat(inverse_factorial(SERIES_TERMS));
     }
-    let mut psi2 = psi;
+    let (mut psi2, mut psi3) = (psi, psi);
     for j in (1..SERIES_TERMS).rev() {
         psi = times_ah(h, &on_positions, &on_velocities, &psi);
         for (i, row) in psi.iter_mut().enumerate() {
             row[i] = row[i] + inverse_factorial(j);
+        }
+        if j == 3 {
+            psi3 = psi;
         }
         if j == 2 {
             psi2 = psi;
@@ -147,11 +166,16 @@ fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
     let column =
         |m: &Square, c: usize| -> [V; N_STATE] { std::array::from_fn(|i| m[i][N_DOF + dof::WHEELS[c]] * input) };
     let gamma1: [[V; N_STATE]; N_CORNERS] = std::array::from_fn(|c| column(&psi, c));
-    let gamma_next: [[V; N_STATE]; N_CORNERS] = std::array::from_fn(|c| column(&psi2, c));
+    let gamma2: [[V; N_STATE]; N_CORNERS] = std::array::from_fn(|c| column(&psi2, c));
+    let gamma3: [[V; N_STATE]; N_CORNERS] = std::array::from_fn(|c| column(&psi3, c));
+    let each = |f: &dyn Fn(V, V, V) -> V| -> [[V; N_STATE]; N_CORNERS] {
+        std::array::from_fn(|c| std::array::from_fn(|i| f(gamma1[c][i], gamma2[c][i], gamma3[c][i])))
+    };
     let mut system = LaneSystem {
         phi: std::array::from_fn(|j| std::array::from_fn(|i| phi_rows[i][j])),
-        gamma_now: std::array::from_fn(|c| std::array::from_fn(|i| gamma1[c][i] - gamma_next[c][i])),
-        gamma_next,
+        gamma_now: each(&|g1, g2, g3| g1 - g2 * 3.0 + g3 * 4.0),
+        gamma_mid: each(&|_, g2, g3| g2 * 4.0 - g3 * 8.0),
+        gamma_next: each(&|_, g2, g3| g3 * 4.0 - g2),
         broken: [false; LANES],
     };
     for l in 0..LANES {
@@ -162,6 +186,7 @@ fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
             .phi
             .iter()
             .chain(&system.gamma_now)
+            .chain(&system.gamma_mid)
             .chain(&system.gamma_next)
             .all(|c| c.iter().all(|v| v.0[l].is_finite()));
         system.broken[l] = !finite;
@@ -173,7 +198,7 @@ fn discretise(prep: &PreparedScenario, models: &LaneModels) -> LaneSystem {
 #[inline(never)]
 fn reference_route(system: &mut LaneSystem, models: &LaneModels, l: usize, h: f64) {
     let (a, b) = models.models[l].state_space(models.kind);
-    let (phi, gamma_now, gamma_next) = crate::model::discretise_first_order_hold(&a, &b, h);
+    let (phi, gamma_now, gamma_mid, gamma_next) = super::exact::discretise_quadratic_hold(&a, &b, h);
     for j in 0..N_STATE {
         for i in 0..N_STATE {
             system.phi[j][i].0[l] = phi[(i, j)];
@@ -182,16 +207,18 @@ fn reference_route(system: &mut LaneSystem, models: &LaneModels, l: usize, h: f6
     for c in 0..N_CORNERS {
         for i in 0..N_STATE {
             system.gamma_now[c][i].0[l] = gamma_now[(i, c)];
+            system.gamma_mid[c][i].0[l] = gamma_mid[(i, c)];
             system.gamma_next[c][i].0[l] = gamma_next[(i, c)];
         }
     }
 }
 
-/// One step: Φ x, plus the input terms unless the road is exactly flat at both ends of the step
+/// One step: Φ x, plus the input terms unless the road is exactly flat at the step's three points
 /// (then they are exactly zero and skipped). Row i sums its terms in column order, one rounding
 /// each (written over whole lane arrays so the compiler keeps one vector per state).
 #[inline(always)]
-fn step(system: &LaneSystem, x: &State, u_now: &[f64; N_CORNERS], u_next: &[f64; N_CORNERS], flat: bool) -> State {
+fn step(system: &LaneSystem, x: &State, u: [&[f64; N_CORNERS]; 3], flat: bool) -> State {
+    let [u_now, u_mid, u_next] = u;
     let mut acc = [V::ZERO; N_STATE];
     add_column(&mut acc, &system.phi[0], x[0], true);
     for (column, &x_j) in system.phi.iter().zip(x).skip(1) {
@@ -199,6 +226,9 @@ fn step(system: &LaneSystem, x: &State, u_now: &[f64; N_CORNERS], u_next: &[f64;
     }
     if !flat {
         for (column, &u) in system.gamma_now.iter().zip(u_now) {
+            add_column(&mut acc, column, V::splat(u), false);
+        }
+        for (column, &u) in system.gamma_mid.iter().zip(u_mid) {
             add_column(&mut acc, column, V::splat(u), false);
         }
         for (column, &u) in system.gamma_next.iter().zip(u_next) {
@@ -234,21 +264,20 @@ fn exact_lanes<const LAW: u8, const COMFORT: bool, R: Recorder>(
     models: &LaneModels,
     x0: &State,
     rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
+) -> LaneResults {
     let system = discretise(prep, models);
     let road = &prep.road_half_steps;
     let mut x = *x0;
-    let mut dx = [V::ZERO; N_STATE];
-    let mut grid = GridRecord::new(prep, rec);
+    let mut grid = GridRecord::new(prep, rec, models.dense_proven(prep.dt_s()));
     // From exact rest on a road still flat the car stays exactly at rest: skipped, bit for bit.
     let at_rest = x0.iter().all(|s| s.0.iter().all(|v| v.to_bits() == 0));
     let first = if at_rest { prep.quiet_lead_in_steps() } else { 0 };
     grid.at_rest(0..first, &x);
     for k in first..prep.n_steps {
-        grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k], &mut dx);
-        x = step(&system, &x, &road[2 * k], &road[2 * k + 2], prep.step_is_flat(k));
+        grid.sample::<LAW, COMFORT>(kc, d, k, &x, &road[2 * k]);
+        x = step(&system, &x, [&road[2 * k], &road[2 * k + 1], &road[2 * k + 2]], prep.step_is_flat(k));
     }
-    grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps], &mut dx);
+    grid.sample::<LAW, COMFORT>(kc, d, prep.n_steps, &x, &road[2 * prep.n_steps]);
     // A discretisation that is not finite fails its lane as a run that blew up does.
     grid.finish(|l| system.broken[l] || !x.iter().all(|s| s.0[l].is_finite()))
 }
@@ -278,7 +307,7 @@ fn dispatch<R: Recorder>(
     models: &LaneModels,
     x0: &State,
     rec: &mut R,
-) -> (Outputs, [V; sums::COUNT]) {
+) -> LaneResults {
     let comfort = prep.comfort;
     match super::cpu::current() {
         #[cfg(target_arch = "x86_64")]
@@ -316,6 +345,6 @@ pub(super) fn simulate_traced(
     let designs = std::slice::from_ref(design);
     let models = LaneModels::new(prep, kind, designs);
     let x0 = x0.map(V::splat);
-    let (peaks, sums) = dispatch(kind, prep, &kc, &LaneDesigns::pack(designs), &models, &x0, &mut (trace, prep.dt_s()));
-    lane_response(prep, &peaks, &sums, 0, true)
+    let results = dispatch(kind, prep, &kc, &LaneDesigns::pack(designs), &models, &x0, &mut (trace, prep.dt_s()));
+    lane_response(prep, &results, 0, true)
 }

@@ -13,8 +13,9 @@ pub enum Integrator {
     /// Classical fixed-step Runge-Kutta 4 (all laws).
     #[default]
     Rk4,
-    /// Exact discretisation with a first-order-hold road input (passive and active only): the
-    /// matrix exponential of each design, then one matrix-vector product per step.
+    /// Exact discretisation with the road quadratic over each step through its samples at both
+    /// ends and the middle (passive and active only): the matrix exponential of each design, then
+    /// one matrix-vector product per step.
     Exact,
 }
 
@@ -83,7 +84,7 @@ impl Scenario {
         let sampler = crate::road::RoadSampler::new(&self.road);
         let road_half_steps =
             (0..=2 * n_steps).map(|i| sampler.wheel_heights(&self.vehicle, self.speed_mps, i as f64 * half)).collect();
-        Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps, comfort: false })
+        Ok(PreparedScenario { scenario: self.clone(), n_steps, road_half_steps, comfort: false, dense_peaks: true })
     }
 }
 
@@ -100,6 +101,8 @@ pub struct PreparedScenario {
     pub(super) road_half_steps: Vec<[f64; N_CORNERS]>,
     /// Also compute the comfort sums (Wk filter, r.m.s., VDV); about 10 % more work per step.
     pub(crate) comfort: bool,
+    /// Refine the peaks between grid samples (module `dense`); off only to measure what that gains.
+    pub(crate) dense_peaks: bool,
 }
 
 impl PreparedScenario {
@@ -123,6 +126,17 @@ impl PreparedScenario {
         Self { comfort, ..self }
     }
 
+    /// The same scenario with its peaks refined between grid samples (the default) or taken on
+    /// the grid alone, as before dense output (for the accuracy table).
+    pub fn with_dense_peaks(self, dense_peaks: bool) -> Self {
+        Self { dense_peaks, ..self }
+    }
+
+    /// Whether peaks are refined between grid samples.
+    pub fn dense_peaks(&self) -> bool {
+        self.dense_peaks
+    }
+
     pub fn dt_s(&self) -> f64 {
         self.scenario.sim.dt_s
     }
@@ -132,10 +146,10 @@ impl PreparedScenario {
         self.road_half_steps[2 * k]
     }
 
-    /// Whether step k (from t_k to t_k + dt) sees an exactly flat road at both ends, where the exact
-    /// path skips its input terms.
+    /// Whether step k (from t_k to t_k + dt) sees an exactly flat road at both ends and in the
+    /// middle, where the exact path skips its input terms.
     pub fn step_is_flat(&self, k: usize) -> bool {
-        [2 * k, 2 * k + 2].iter().all(|&i| self.road_half_steps[i].iter().all(|&h| h == 0.0))
+        self.road_half_steps[2 * k..=2 * k + 2].iter().all(|u| u.iter().all(|&h| h == 0.0))
     }
 
     /// The number of leading steps whose road input is exactly zero at every point a step reads
