@@ -197,7 +197,7 @@ fn pure_code_reads_no_clock_no_environment_and_no_os_randomness() {
     // The one place a pure crate starts threads: a batch spread over cores, joined before it
     // returns. The diagnostic problem stands in for a costly simulator when deployments are
     // tested: it spends real time (busy or asleep) and may abort, by design.
-    let except = ["common/src/parallel.rs", "common/src/problems/diagnostic.rs", "common/src/simulate/peak.rs"];
+    let except = ["common/src/parallel.rs", "common/src/problems/diagnostic.rs"];
     let broken = offending(&places, &except, IMPURE);
     assert!(
         broken.is_empty(),
