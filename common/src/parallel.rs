@@ -7,7 +7,7 @@ use crate::problems::{Evaluation, Problem};
 use crate::simulate::LANES;
 
 /// Evaluates `xs` on up to `threads` threads (at least one), on this thread when one suffices.
-pub fn evaluate_in_parallel(problem: &dyn Problem, xs: &[Vec<f64>], threads: usize) -> Vec<Evaluation> {
+pub fn evaluate_in_parallel<P: Problem + ?Sized>(problem: &P, xs: &[Vec<f64>], threads: usize) -> Vec<Evaluation> {
     let chunk = xs.len().div_ceil(threads.max(1)).div_ceil(LANES).max(1) * LANES;
     if chunk >= xs.len() {
         return problem.evaluate_batch(xs);

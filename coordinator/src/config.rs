@@ -7,6 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use common::design::{DesignSpaceConfig, SuspensionKind};
 use common::problems::Benchmark;
+use common::problems::external::{ExternalSpec, ExternalVariable, valid_model_name};
+use worker::models::ModelOptions;
 use worker::session::BusOptions;
 
 use crate::bus::DispatchSettings;
@@ -109,22 +111,76 @@ pub struct ProblemConfig {
     pub name: ProblemName,
     /// For the suspension problem: one law, or all three with the same seed.
     pub suspension: SuspensionChoice,
+    /// For `external:NAME`: the variables with their bounds, the objective and constraint names.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub external: Option<ExternalConfig>,
 }
 
-/// Which problem a run optimises: `suspension` (the default), a benchmark by name, or
-/// `diagnostic` (a cheap problem for testing deployments).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// The interface of an external problem (the `[problem.external]` table; the flags
+/// `--variables`, `--objectives`, `--constraints` of `external:NAME`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExternalConfig {
+    pub variables: Vec<ExternalVariable>,
+    pub objectives: Vec<String>,
+    /// `g <= 0` is feasible; empty for an unconstrained problem.
+    pub constraints: Vec<String>,
+}
+
+impl ExternalConfig {
+    /// `name=lower:upper` items (`a=0:1,b=-2:2`).
+    pub fn parse_variables(items: &[String]) -> Result<Vec<ExternalVariable>> {
+        items
+            .iter()
+            .map(|item| {
+                let bad = || anyhow::anyhow!("variable `{}` is not name=lower:upper (e.g. a=0:1)", protocol::printable(item, 60));
+                let (name, range) = item.split_once('=').ok_or_else(bad)?;
+                let (lower, upper) = range.split_once(':').ok_or_else(bad)?;
+                let number = |t: &str| t.trim().parse::<f64>().map_err(|_| bad());
+                Ok(ExternalVariable { name: name.trim().to_string(), lower: number(lower)?, upper: number(upper)? })
+            })
+            .collect()
+    }
+
+    /// Names from a comma-separated flag; `none` alone is no name.
+    pub fn parse_names(items: &[String]) -> Vec<String> {
+        if items.len() == 1 && items[0].trim() == "none" {
+            return vec![];
+        }
+        items.iter().map(|i| i.trim().to_string()).collect()
+    }
+
+    /// The problem as data, validated (every bad name, bound or count named).
+    pub fn spec(&self, model: &str) -> Result<ExternalSpec> {
+        let spec = ExternalSpec {
+            name: model.to_string(),
+            variables: self.variables.clone(),
+            objectives: self.objectives.clone(),
+            constraints: self.constraints.clone(),
+        };
+        spec.validate().map_err(|e| anyhow::anyhow!("external problem {model}: {e}"))?;
+        Ok(spec)
+    }
+}
+
+/// Which problem a run optimises: `suspension` (the default), a benchmark by name,
+/// `diagnostic` (a cheap problem for testing deployments), or `external:NAME` (a model registered
+/// under NAME where it is evaluated).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub enum ProblemName {
     #[default]
     Suspension,
     Benchmark(Benchmark),
     Diagnostic,
+    External(String),
 }
 
 /// A problem name that is none of [`ProblemName`]'s.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown problem `{0}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension or diagnostic)")]
+#[error(
+    "unknown problem `{0}` (expected zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension, diagnostic or external:NAME, NAME 1 to 64 bytes of [A-Za-z0-9_.-])"
+)]
 pub struct UnknownProblem(String);
 
 impl std::str::FromStr for ProblemName {
@@ -133,18 +189,24 @@ impl std::str::FromStr for ProblemName {
         match name {
             "suspension" => Ok(Self::Suspension),
             "diagnostic" => Ok(Self::Diagnostic),
-            _ => Benchmark::from_name(name).map(Self::Benchmark).ok_or_else(|| UnknownProblem(name.to_string())),
+            _ => match name.strip_prefix("external:") {
+                Some(model) if valid_model_name(model) => Ok(Self::External(model.to_string())),
+                _ => Benchmark::from_name(name)
+                    .map(Self::Benchmark)
+                    .ok_or_else(|| UnknownProblem(protocol::printable(name, 80))),
+            },
         }
     }
 }
 
 impl std::fmt::Display for ProblemName {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::Suspension => "suspension",
-            Self::Benchmark(b) => b.name(),
-            Self::Diagnostic => "diagnostic",
-        })
+        match self {
+            Self::Suspension => f.write_str("suspension"),
+            Self::Benchmark(b) => f.write_str(b.name()),
+            Self::Diagnostic => f.write_str("diagnostic"),
+            Self::External(model) => write!(f, "external:{model}"),
+        }
     }
 }
 
@@ -293,6 +355,11 @@ pub struct TransportConfig {
     #[arg(long, value_parser = fraction)]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub verify: Option<f64>,
+    /// External programs as models of external problems, evaluated in this process (`--direct`
+    /// or the in-process mode).
+    #[command(flatten)]
+    #[serde(flatten)]
+    pub models: ModelOptions,
     /// Keys of the table this program does not know: refused when the file is read.
     #[arg(skip)]
     #[serde(flatten, skip_serializing)]
@@ -341,6 +408,7 @@ impl TransportConfig {
             wait_for_router_s: self.wait_for_router_s.or(file.wait_for_router_s),
             owner: self.owner.clone().or_else(|| file.owner.clone()),
             verify: self.verify.or(file.verify),
+            models: self.models.over(&file.models),
             unknown: file.unknown.clone(),
         }
     }

@@ -22,8 +22,18 @@ pub struct Job {
 
 /// The problem of one job, as data workers can rebuild (`kind` is that of a suspension job).
 pub fn problem_spec(config: &RunConfig, kind: Option<SuspensionKind>, robust: bool) -> Result<ProblemSpec> {
-    Ok(match (config.problem.name, kind) {
-        (ProblemName::Benchmark(b), _) => ProblemSpec::Benchmark(b),
+    Ok(match (&config.problem.name, kind) {
+        (ProblemName::Benchmark(b), _) => ProblemSpec::Benchmark(*b),
+        (ProblemName::External(model), _) => ProblemSpec::External(
+            config
+                .problem
+                .external
+                .as_ref()
+                .with_context(|| {
+                    format!("external:{model} needs --variables and --objectives (or a [problem.external] table)")
+                })?
+                .spec(model)?,
+        ),
         (ProblemName::Diagnostic, _) => ProblemSpec::Diagnostic(config.diagnostic.clone()),
         (ProblemName::Suspension, kind) => ProblemSpec::Suspension(Box::new(SuspensionSpec {
             kind: kind.context("a suspension job names its law")?,

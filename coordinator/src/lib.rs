@@ -19,6 +19,7 @@
 //! - [`plots`]: SVG and PNG charts.
 //! - [`checkpoint`]: complete run state after each generation, for `coordinator resume`.
 //! - [`config`]: the run configuration file.
+//! - [`models`]: the models this process evaluates external problems with (`--model`).
 //!
 //! # Example: NSGA-II on ZDT1, evaluated on this process's threads
 //! ```
@@ -53,6 +54,7 @@ pub mod files;
 pub mod jobs;
 pub mod latency_proxy;
 pub mod live;
+pub mod models;
 pub mod plots;
 pub mod progress;
 pub mod report;

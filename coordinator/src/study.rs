@@ -65,7 +65,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHo
     // Names this study's runs for live viewers, who show its kinds together (it steers nothing).
     let study = new_study_id();
     for (j, job) in jobs.iter().enumerate().skip(first_job) {
-        let problem: Arc<dyn Problem> = Arc::from(job.spec.build()?);
+        let problem: Arc<dyn Problem> = Arc::from(crate::models::build(config, &job.spec)?);
         let state = match resumed.take() {
             Some(s) => s,
             None => RunState::new(problem.as_ref(), config.optimizer.clone())?,
@@ -147,7 +147,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHo
         if let Some(dir) = &config.output.checkpoint
             && let Some(next) = jobs.get(j + 1)
         {
-            let next_problem = next.spec.build()?;
+            let next_problem = crate::models::build(config, &next.spec)?;
             checkpoint::save(dir, config, j + 1, &RunState::new(next_problem.as_ref(), config.optimizer.clone())?)?;
         }
     }

@@ -51,6 +51,7 @@ pub fn make_evaluator(
             allow_aborting_problems: true,
             // Its own coordinator's problem, already built once in this process.
             memory_budget_bytes: f64::INFINITY,
+            models: crate::models::worker_models(config)?,
             ..Default::default()
         };
         runtime.spawn(async move {

@@ -8,6 +8,7 @@
 //!   next deadline or an event.
 //! - `bus`: the queries (runs announced, a signed pull and its verified answer, a token).
 //! - `probe`: runs looked at without joining them: metas verified and checked, the chosen one built.
+//! - [`models`]: models of external problems by name (external programs; any [`common::problems::Model`]).
 //! - [`session`]: how a process joins the bus, and the Zenoh configuration made from that
 //!   (shared with the coordinator).
 //! - [`logging`]: log output of both binaries.
@@ -20,6 +21,7 @@
 
 mod bus;
 pub mod logging;
+pub mod models;
 mod probe;
 pub mod session;
 
@@ -59,6 +61,9 @@ pub struct WorkerOptions {
     pub memory_budget_bytes: f64,
     /// The serving policy's durations and bounds.
     pub serving: ServingSettings,
+    /// Models of external problems, by name: a run of an external problem is served only with
+    /// its model (and the same names).
+    pub models: models::Models,
 }
 
 impl Default for WorkerOptions {
@@ -72,6 +77,7 @@ impl Default for WorkerOptions {
             allow_aborting_problems: false,
             memory_budget_bytes: 128e6,
             serving: ServingSettings::default(),
+            models: models::Models::default(),
         }
     }
 }
@@ -253,6 +259,7 @@ impl Adapter {
                 let allowed = probe::Allowed {
                     aborting_problems: self.options.allow_aborting_problems,
                     memory_bytes: self.options.memory_budget_bytes,
+                    models: self.options.models.clone(),
                 };
                 let probed = self.probed.clone();
                 tokio::spawn(async move {
@@ -262,9 +269,10 @@ impl Adapter {
             Action::Build(run) => {
                 let meta = self.probed.take(&run);
                 let inbox = self.inbox.clone();
+                let models = self.options.models.clone();
                 tokio::spawn(async move {
                     let outcome = match meta {
-                        Some(meta) => probe::build(meta).await,
+                        Some(meta) => probe::build(meta, models).await,
                         None => Err("its meta is no longer at hand".into()),
                     };
                     let _ = inbox.send(Arrival::Built { run, outcome });
@@ -335,8 +343,11 @@ impl Adapter {
 /// Evaluates a lease on `threads` threads with the engine `--direct` uses; results in lease order.
 async fn evaluate(problem: Arc<dyn Problem>, items: Vec<protocol::WorkItem>, threads: usize) -> Vec<protocol::ResultItem> {
     tokio::task::spawn_blocking(move || {
-        let xs: Vec<Vec<f64>> = items.iter().map(|w| w.x.clone()).collect();
-        let evaluations = common::parallel::evaluate_in_parallel(problem.as_ref(), &xs, threads);
+        let candidates: Vec<common::problems::Candidate<'_>> = items
+            .iter()
+            .map(|w| common::problems::Candidate { generation: w.generation, index: w.index, x: &w.x })
+            .collect();
+        let evaluations = problem.evaluate_candidates(&candidates, threads);
         items
             .iter()
             .zip(evaluations)

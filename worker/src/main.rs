@@ -36,6 +36,10 @@ struct Args {
     /// Serve diagnostic problems that abort this process on chosen designs (deployment tests only).
     #[arg(long, hide = true)]
     allow_aborting_problems: bool,
+    /// Models of external problems (`--problem external:NAME` runs): this worker serves such a
+    /// run only with a model of its name.
+    #[command(flatten)]
+    models: worker::models::ModelOptions,
 }
 
 /// A finite number of megabytes above zero.
@@ -56,6 +60,16 @@ async fn stop_signal() {
 }
 
 async fn main_async(args: Args) -> ExitCode {
+    let registry = match std::env::current_dir().map_err(|e| e.to_string()).and_then(|cwd| args.models.registry(&cwd)) {
+        Ok(r) => r,
+        Err(e) => {
+            error!("{e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if !registry.is_empty() {
+        info!(models = ?registry.names(), batch = args.models.batch, "models of external problems");
+    }
     let options = WorkerOptions {
         threads: args.threads,
         once: args.once,
@@ -63,6 +77,7 @@ async fn main_async(args: Args) -> ExitCode {
         name: args.name.clone(),
         allow_aborting_problems: args.allow_aborting_problems,
         memory_budget_bytes: args.memory_budget_mb * 1e6,
+        models: worker::models::Models(std::sync::Arc::new(registry)),
         ..Default::default()
     };
     // A bad configuration is fatal; an unreachable router is retried: workers may start first.

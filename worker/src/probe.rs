@@ -1,7 +1,8 @@
 //! Looking at runs without joining them: a run's meta fetched from whoever answers (every
 //! queryable on its key: someone posing as its coordinator cannot silence the real one), the first
 //! that is signed by the key its id certifies kept; then whether this worker can serve it
-//! (version, budget, memory, aborting problems), all before anything is built. Building happens
+//! (version, budget, memory, aborting problems, the model of an external problem), all before
+//! anything is built. Building happens
 //! only for the run chosen.
 
 use std::collections::HashMap;
@@ -40,6 +41,8 @@ impl Probed {
 pub(crate) struct Allowed {
     pub(crate) aborting_problems: bool,
     pub(crate) memory_bytes: f64,
+    /// Models of external problems: a run needs its model, with the same names.
+    pub(crate) models: crate::models::Models,
 }
 
 /// Probes runs at once, each within 2 s; the servable ones' metas are kept for building.
@@ -115,6 +118,12 @@ fn check(meta: &RunMeta, allowed: &Allowed) -> Result<(), String> {
         );
     }
     meta.problem.check_budget().map_err(|e| format!("its problem is over the wire budget: {e}"))?;
+    if let ProblemSpec::External(spec) = &meta.problem {
+        let model = allowed.models.0.model(&spec.name).ok_or_else(|| {
+            format!("its problem is external model {}, which this worker does not have (--model {}=PROGRAM)", spec.name, spec.name)
+        })?;
+        spec.check_model(model.as_ref()).map_err(|e| format!("its problem does not fit this worker's model: {e}"))?;
+    }
     let needs = meta.problem.memory_bytes();
     if needs > allowed.memory_bytes {
         return Err(format!(
@@ -126,10 +135,11 @@ fn check(meta: &RunMeta, allowed: &Allowed) -> Result<(), String> {
     Ok(())
 }
 
-/// Builds a probed run's problem (off the async threads: sampling roads takes a while).
-pub(crate) async fn build(meta: RunMeta) -> Result<(Arc<dyn Problem>, ProblemInfo), String> {
+/// Builds a probed run's problem (off the async threads: sampling roads takes a while), an
+/// external one with its model from `models`.
+pub(crate) async fn build(meta: RunMeta, models: crate::models::Models) -> Result<(Arc<dyn Problem>, ProblemInfo), String> {
     let digest = meta.problem_digest;
-    let problem = tokio::task::spawn_blocking(move || meta.problem.build())
+    let problem = tokio::task::spawn_blocking(move || meta.problem.build_with(models.0.as_ref()))
         .await
         .map_err(|e| format!("building its problem failed: {e}"))?
         .map_err(|e| format!("cannot build its problem: {e}"))?;

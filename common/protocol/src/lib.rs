@@ -35,8 +35,8 @@ pub use text::{bounded_reason, printable, valid_worker_name};
 pub const MAGIC: u32 = 0x5355_5350;
 /// Bumped on any incompatible change of a message (2: random 128-bit lease ids, bounded fields;
 /// 3: certified worker names; 4: every message signed, run ids derived from the coordinator's key,
-/// typed refusals, heartbeat pulls).
-pub const PROTOCOL_VERSION: u32 = 4;
+/// typed refusals, heartbeat pulls; 5: external problems in the meta).
+pub const PROTOCOL_VERSION: u32 = 5;
 /// No message is decoded from more bytes than this; Zenoh's own receive limit is set just above
 /// it on both ends ([`ZENOH_MAX_MESSAGE_BYTES`]), so larger messages are dropped before they are
 /// reassembled.

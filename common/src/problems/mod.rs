@@ -10,9 +10,12 @@
 //! - [`suspension`]: the paper's problem, on one road or several (robust design).
 //! - [`diagnostic`]: a cheap problem for testing deployments.
 //! - [`spec`]: a problem as data (what workers rebuild), its cost budget, and building it.
+//! - [`external`]: a problem defined by its interface (names, bounds), evaluated by a model
+//!   registered under its name (an external program, a Python function).
 
 pub mod benchmarks;
 pub mod diagnostic;
+pub mod external;
 pub mod spec;
 pub mod suspension;
 
@@ -20,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 pub use benchmarks::Benchmark;
 pub use diagnostic::Diagnostic;
+pub use external::{ExternalSpec, ExternalVariable, Model, ModelSource, NoModels};
 pub use spec::{ProblemError, ProblemSpec, SuspensionSpec, budget};
 pub use suspension::{Aggregate, Robust, SuspensionProblem};
 
@@ -33,6 +37,15 @@ pub struct Scores {
 /// The outcome of evaluating one design.
 pub type Evaluation = Result<Scores, String>;
 
+/// A design to evaluate and where it comes from (an external model is told, as DAKOTA tells its
+/// analysis driver the evaluation's id).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate<'a> {
+    pub generation: u32,
+    pub index: u32,
+    pub x: &'a [f64],
+}
+
 /// A problem to minimise.
 pub trait Problem: Send + Sync {
     /// Short identifier (`zdt1`, `suspension-passive`).
@@ -44,6 +57,13 @@ pub trait Problem: Send + Sync {
     fn constraint_names(&self) -> Vec<String>;
     /// Evaluates many designs; results in the same order.
     fn evaluate_batch(&self, xs: &[Vec<f64>]) -> Vec<Evaluation>;
+    /// Evaluates candidates on up to `threads` threads; results in the same order. By default the
+    /// batch engine of [`crate::parallel`] over their vectors; a problem that schedules its own
+    /// evaluations (an external model) takes the whole batch.
+    fn evaluate_candidates(&self, candidates: &[Candidate<'_>], threads: usize) -> Vec<Evaluation> {
+        let xs: Vec<Vec<f64>> = candidates.iter().map(|c| c.x.to_vec()).collect();
+        crate::parallel::evaluate_in_parallel(self, &xs, threads)
+    }
     /// How to normalise objectives for the hypervolume: (ideal, nadir); the reference point is
     /// 1.1 in every normalised objective. `None` when not known in advance.
     fn normalisation(&self) -> Option<(Vec<f64>, Vec<f64>)> {

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::external::{ExternalError, ExternalSpec, ModelSource, NoModels};
 use super::{Benchmark, Diagnostic, Problem, Robust, SuspensionProblem};
 use crate::design::{DesignError, DesignSpace, DesignSpaceConfig, SuspensionKind};
 use crate::metrics::{ConstraintSpec, Metric};
@@ -30,6 +31,8 @@ pub enum ProblemSpec {
     Suspension(Box<SuspensionSpec>),
     /// A problem for testing deployments (see [`Diagnostic`]).
     Diagnostic(Diagnostic),
+    /// A problem defined by its interface, evaluated by the model registered under its name.
+    External(ExternalSpec),
 }
 
 /// What a problem may cost a worker that builds it from the wire: a coordinator of this version
@@ -80,6 +83,8 @@ pub enum ProblemError {
     TooManyDiagnosticVariables(usize),
     #[error("diagnostic busy or wait time {0} us is not within 0..=1e6")]
     DiagnosticBusyTime(f64),
+    #[error("external problem: {0}")]
+    External(#[from] ExternalError),
 }
 
 impl ProblemSpec {
@@ -87,6 +92,7 @@ impl ProblemSpec {
     pub fn check_budget(&self) -> Result<(), ProblemError> {
         match self {
             ProblemSpec::Benchmark(_) => Ok(()),
+            ProblemSpec::External(spec) => Ok(spec.validate()?),
             ProblemSpec::Diagnostic(d) => {
                 if d.n_vars > budget::MAX_DIAGNOSTIC_VARS {
                     return Err(ProblemError::TooManyDiagnosticVariables(d.n_vars));
@@ -139,6 +145,10 @@ impl ProblemSpec {
         match self {
             ProblemSpec::Benchmark(_) => BASE,
             ProblemSpec::Diagnostic(d) => BASE + 16.0 * d.n_vars as f64,
+            // Names (at most 64 bytes each) and bounds.
+            ProblemSpec::External(spec) => {
+                BASE + 96.0 * (spec.variables.len() + spec.objectives.len() + spec.constraints.len()) as f64
+            }
             ProblemSpec::Suspension(spec) => {
                 let sim = &spec.scenario.sim;
                 let steps = (sim.t_end_s / sim.dt_s).max(0.0);
@@ -149,11 +159,19 @@ impl ProblemSpec {
         }
     }
 
-    /// Builds the problem (within the budget): roads sampled, design space made.
+    /// Builds a built-in problem (within the budget): roads sampled, design space made. An
+    /// external problem needs its model: [`ProblemSpec::build_with`].
     pub fn build(&self) -> Result<Box<dyn Problem>, ProblemError> {
+        self.build_with(&NoModels)
+    }
+
+    /// Builds the problem, an external one with the model registered under its name in `models`
+    /// (refused when there is none, or its names differ); the built-in problems ignore `models`.
+    pub fn build_with(&self, models: &dyn ModelSource) -> Result<Box<dyn Problem>, ProblemError> {
         self.check_budget()?;
         match self {
             ProblemSpec::Benchmark(b) => Ok(Box::new(*b)),
+            ProblemSpec::External(spec) => Ok(Box::new(spec.build_with(models)?)),
             ProblemSpec::Suspension(spec) => {
                 let SuspensionSpec { kind, scenario, design_space, objectives, constraints, robust } = spec.as_ref();
                 check_integrator(*kind, scenario.sim.integrator)?;

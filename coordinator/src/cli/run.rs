@@ -11,15 +11,20 @@ use common::metrics::{ConstraintSpec, Metric};
 use common::problems::Aggregate;
 
 use super::Outcome;
-use coordinator::config::{ProblemName, ScenarioFlags, SuspensionChoice, TransportConfig, load_config};
+use coordinator::config::{ExternalConfig, ProblemName, ScenarioFlags, SuspensionChoice, TransportConfig, load_config};
 use coordinator::report::pick::Pick;
 use coordinator::study::{StudyEnd, StudyHooks, run_study};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension, or diagnostic (a cheap test problem).
+    /// zdt1, zdt2, zdt3, zdt4, zdt6, bnh, osy, suspension, diagnostic (a cheap test problem), or
+    /// external:NAME (your own model, registered as NAME where it is evaluated: --model).
     #[arg(long)]
     problem: Option<ProblemName>,
+    /// For external:NAME: the variables and their bounds, name=lower:upper, comma-separated
+    /// (a=0:1,b=-2:2).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    variables: Vec<String>,
     /// Suspension law for `--problem suspension`: passive, active, semi-active, or all (default).
     #[arg(long)]
     suspension: Option<SuspensionChoice>,
@@ -63,10 +68,12 @@ pub struct RunArgs {
     out: Option<PathBuf>,
     /// Objectives to minimise, two or more metric names: max_seat_acc,max_roll (default), or any of
     /// the metrics `simulate` prints (weighted_rms_seat_acc, vdv_seat, rms_tyre_deflection, ...).
+    /// For external:NAME, the names the model writes.
     #[arg(long, value_delimiter = ',')]
     objectives: Vec<String>,
     /// Constraints as metric<=limit, comma-separated (default: the paper's tyre deflection <= 0.05 m
-    /// and suspension travel <= 0.127 m). `none` for no constraint.
+    /// and suspension travel <= 0.127 m). `none` for no constraint. For external:NAME, the names
+    /// the model writes (g <= 0 is feasible), or `none`.
     #[arg(long, value_delimiter = ',')]
     constraints: Vec<String>,
     /// Robust design: also optimise each kind over more roads, aggregating each objective as the
@@ -126,7 +133,7 @@ fn set<T>(target: &mut T, value: Option<T>) {
 /// The effective configuration: defaults, then the config file, then the flags.
 pub fn effective_config(args: &RunArgs) -> Result<coordinator::config::RunConfig> {
     let mut c = load_config(args.config.as_deref(), &args.scenario)?;
-    set(&mut c.problem.name, args.problem);
+    set(&mut c.problem.name, args.problem.clone());
     set(&mut c.problem.suspension, args.suspension);
     let o = &mut c.optimizer;
     set(&mut o.pop_size, args.pop);
@@ -149,12 +156,27 @@ pub fn effective_config(args: &RunArgs) -> Result<coordinator::config::RunConfig
     if args.diagnostic_abort_below.is_some() {
         c.diagnostic.abort_below = args.diagnostic_abort_below;
     }
-    if !args.objectives.is_empty() {
-        c.objectives.objectives =
-            args.objectives.iter().map(|n| Metric::from_name(n.trim())).collect::<Result<_, _>>()?;
-    }
-    if !args.constraints.is_empty() {
-        c.objectives.constraints = parse_constraints(&args.constraints)?;
+    if let ProblemName::External(_) = c.problem.name {
+        // The flags name what the model reads and writes, not the suspension's metrics.
+        let external = c.problem.external.get_or_insert_with(ExternalConfig::default);
+        if !args.variables.is_empty() {
+            external.variables = ExternalConfig::parse_variables(&args.variables)?;
+        }
+        if !args.objectives.is_empty() {
+            external.objectives = ExternalConfig::parse_names(&args.objectives);
+        }
+        if !args.constraints.is_empty() {
+            external.constraints = ExternalConfig::parse_names(&args.constraints);
+        }
+    } else {
+        anyhow::ensure!(args.variables.is_empty(), "--variables is for --problem external:NAME");
+        if !args.objectives.is_empty() {
+            c.objectives.objectives =
+                args.objectives.iter().map(|n| Metric::from_name(n.trim())).collect::<Result<_, _>>()?;
+        }
+        if !args.constraints.is_empty() {
+            c.objectives.constraints = parse_constraints(&args.constraints)?;
+        }
     }
     if args.robust.is_some() {
         c.robust.aggregate = args.robust;
@@ -215,6 +237,7 @@ pub fn run(args: RunArgs, stop: &AtomicBool) -> Result<Outcome> {
         config.objectives.objectives.len()
     );
     coordinator::jobs::jobs(&config)?;
+    coordinator::models::check(&config)?;
     // Absolute paths, so that `coordinator resume` works from any directory.
     config.output.dir = std::path::absolute(&config.output.dir)?;
     if let Some(dir) = &config.output.checkpoint {
@@ -258,7 +281,7 @@ pub fn resume(args: ResumeArgs, stop: &AtomicBool) -> Result<Outcome> {
         jobs.len()
     );
     if let Some(job) = jobs.get(checkpoint.job) {
-        let problem = job.spec.build()?;
+        let problem = coordinator::models::build(&config, &job.spec)?;
         let bounds = problem.bounds();
         anyhow::ensure!(
             checkpoint.state.optimizer.bounds() == bounds.as_slice(),

@@ -6,10 +6,11 @@
 //! - [`files`]: the run's result files as typed rows (written by the run, read back here).
 //! - [`pick`]: which design of a front is chosen.
 //! - [`summary`]: a simulated design as JSON (`chosen.json`, `coordinator simulate`).
-//! - `figures`: the plots; `markdown`: `report.md`.
+//! - `figures`: the plots; `markdown`: `report.md`; `generic`: `report.md` of an external problem.
 
 mod figures;
 pub mod files;
+mod generic;
 mod markdown;
 pub mod pick;
 pub mod summary;
@@ -66,8 +67,13 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
             if config.output.plots {
                 let points = objectives.iter().filter(|o| o.len() >= 2).map(|o| (o[0], o[1])).collect();
                 let series = [Series { label, points }];
-                let chart = Chart::new("Final front", "f1", "f2", &series, true);
+                let axis = |k: usize, default: &'static str| document.objectives.get(k).map_or(default, String::as_str);
+                let chart = Chart::new("Final front", axis(0, "f1"), axis(1, "f2"), &series, true);
                 plots::save(&out.join("front"), &[chart], 1)?;
+            }
+            if let common::problems::ProblemSpec::External(_) = job.spec {
+                let report = generic::report(&document, config.output.pick)?;
+                write_atomically(&out.join("report.md"), report.as_bytes())?;
             }
             continue;
         };
