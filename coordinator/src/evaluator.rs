@@ -7,7 +7,6 @@ use std::sync::Arc;
 
 use anyhow::Result;
 
-use common::parallel::evaluate_in_parallel;
 use common::problems::{Evaluation, Problem};
 
 use crate::optimizer::{Candidate, CandidateId};
@@ -62,7 +61,7 @@ pub trait Evaluator {
 }
 
 /// Evaluates on this process's threads, with the engine the workers use
-/// ([`evaluate_in_parallel`]). Batches too cheap to be worth a thread (benchmark problems) stay on
+/// ([`Problem::evaluate_candidates`], by default `common::parallel::evaluate_in_parallel`). Batches too cheap to be worth a thread (benchmark problems) stay on
 /// the calling thread.
 pub struct DirectEvaluator {
     problem: Arc<dyn Problem>,
@@ -96,8 +95,11 @@ impl Evaluator for DirectEvaluator {
     fn submit(&mut self, _generation: u32, candidates: &[Candidate], _oldest: u32) -> Result<()> {
         let start = std::time::Instant::now();
         let threads = self.threads_for(candidates.len());
-        let xs: Vec<Vec<f64>> = candidates.iter().map(|c| c.x.clone()).collect();
-        let results = evaluate_in_parallel(self.problem.as_ref(), &xs, threads);
+        let designs: Vec<common::problems::Candidate<'_>> = candidates
+            .iter()
+            .map(|c| common::problems::Candidate { generation: c.id.generation, index: c.id.index, x: &c.x })
+            .collect();
+        let results = self.problem.evaluate_candidates(&designs, threads);
         if !candidates.is_empty() {
             let per_evaluation = start.elapsed().as_secs_f64() * threads as f64 / candidates.len() as f64;
             self.seconds_per_evaluation =

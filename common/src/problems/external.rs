@@ -97,9 +97,9 @@ pub enum ExternalError {
     Empty,
     #[error("{count} {what} is over the protocol's {max}")]
     TooMany { what: &'static str, count: usize, max: usize },
-    #[error("no model named {0} here (register one: --model {0}=PROGRAM)", name = shown(.0))]
+    #[error("no model named {} here (register one: --model {}=PROGRAM)", shown(.0), .0)]
     NoSuchModel(String),
-    #[error("model {model}: its {what} are {registered:?}, the problem's are {wanted:?}", model = shown(.model))]
+    #[error("model {}: its {what} are {registered:?}, the problem's are {wanted:?}", shown(.model))]
     NamesDiffer { model: String, what: &'static str, registered: Vec<String>, wanted: Vec<String> },
 }
 

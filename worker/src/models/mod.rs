@@ -99,6 +99,7 @@ pub struct ModelOptions {
     /// Run each program once per part of a lease (the lease split over the threads), with
     /// params.json holding {"candidates": [...]} and results.json {"results": [...]}.
     #[arg(long)]
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub batch: bool,
     /// Longest run of a program per candidate, s (with --batch: times its candidates); a program
     /// over it is killed with its process group and its candidates fail (default 60).
@@ -107,6 +108,7 @@ pub struct ModelOptions {
     pub model_timeout_s: Option<f64>,
     /// Keep every work directory (their paths are in the log lines of failures).
     #[arg(long)]
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub keep_work_dirs: bool,
 }
 

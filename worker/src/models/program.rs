@@ -108,7 +108,7 @@ impl ProgramModel {
             .map_err(|e| Failure::new(Fault::Setup, format!("cannot write params.json: {e}")))?;
         env.push(("SO_PARAMS".into(), params_path.display().to_string()));
         env.push(("SO_RESULTS".into(), results_path.display().to_string()));
-        let job = process::Job { program: &self.command.program, args: &self.command.args, dir, env, timeout };
+        let job = process::Job { program: &self.command.program, args: &self.command.args, dir, env: env.as_slice(), timeout };
         let finished = process::run(&job).map_err(|e| {
             Failure::new(Fault::Start, format!("cannot start {}: {e}", self.command.program.display()))
         })?;
@@ -176,7 +176,7 @@ impl ProgramModel {
             (Some(a), Some(b)) => format!("batch of {} (generation {} index {} to generation {} index {})", part.len(), a.generation, a.index, b.generation, b.index),
             _ => return Vec::new(),
         };
-        let all = |reason: String| vec![Err(reason); part.len()];
+        let all = |reason: String| -> Vec<Evaluation> { vec![Err(reason); part.len()] };
         let dir = match self.work_dir() {
             Ok(dir) => dir,
             Err(f) => return all(self.report(&what, f, "no work dir")),
