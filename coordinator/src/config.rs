@@ -133,7 +133,9 @@ impl ExternalConfig {
         items
             .iter()
             .map(|item| {
-                let bad = || anyhow::anyhow!("variable `{}` is not name=lower:upper (e.g. a=0:1)", protocol::printable(item, 60));
+                let bad = || {
+                    anyhow::anyhow!("variable `{}` is not name=lower:upper (e.g. a=0:1)", protocol::printable(item, 60))
+                };
                 let (name, range) = item.split_once('=').ok_or_else(bad)?;
                 let (lower, upper) = range.split_once(':').ok_or_else(bad)?;
                 let number = |t: &str| t.trim().parse::<f64>().map_err(|_| bad());

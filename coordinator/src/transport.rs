@@ -40,7 +40,13 @@ pub fn make_evaluator(
         None => t.bus.owner()?,
     };
     let run = protocol::identity::run_id(&owner, &identity.public());
-    let bus_run = BusRun { identity, run: run.clone(), problem: spec.clone(), shape, settings: t.dispatch_settings(config.optimizer.seed) };
+    let bus_run = BusRun {
+        identity,
+        run: run.clone(),
+        problem: spec.clone(),
+        shape,
+        settings: t.dispatch_settings(config.optimizer.seed),
+    };
     let evaluator = ZenohEvaluator::start(runtime.clone(), session.clone(), bus_run, tap)?;
     if t.bus.is_local() {
         // The in-process mode: a worker loop on the same session, the same code path as a remote one.

@@ -3,7 +3,7 @@
 
 Reads params.json in its work directory ({"variables": {"k": ..., "c": ...}, ...}, or with
 --batch {"candidates": [...]}), writes results.json: two objectives (rms body acceleration, m/s^2, and peak suspension
-travel, m) and one constraint (peak tyre deflection at most 1 cm: grip = deflection - 0.01).
+travel, m) and one constraint (peak tyre deflection at most 1.5 cm: grip = deflection - 0.015).
 """
 import json, math
 
@@ -32,7 +32,7 @@ def simulate(k, c):
         acc2 += f(t + DT, zs, vs, zu, vu)[1] ** 2
         travel, tyre = max(travel, abs(zs - zu)), max(tyre, abs(zu - road(t + DT)))
     return {"objectives": {"comfort": math.sqrt(acc2 / steps), "travel": travel},
-            "constraints": {"grip": tyre - 0.01}}
+            "constraints": {"grip": tyre - 0.015}}
 
 params = json.load(open("params.json"))
 if "candidates" in params:                # --batch: one run for many designs

@@ -80,7 +80,8 @@ fn worker(endpoint: &str, dir: &Path, name: &str, extra: &[&str]) -> Proc {
 }
 
 fn coordinator(endpoint: &str, args: &[String], out: &Path, dir: &Path) -> Proc {
-    let mut all = vec!["run", "--connect", endpoint, "--quiet", "--out", out.to_str().unwrap(), "--lease-floor-ms", "10000"];
+    let mut all =
+        vec!["run", "--connect", endpoint, "--quiet", "--out", out.to_str().unwrap(), "--lease-floor-ms", "10000"];
     all.extend(strs(args));
     Proc::spawn("coordinator", &all, dir, "coordinator")
 }
@@ -165,7 +166,8 @@ fn bad_external_problems_and_models_are_refused_naming_what_is_wrong() {
     let dir = scratch("external-cli");
     let model = write_model(&dir);
     let run = |extra: &[&str]| {
-        let mut all = vec!["run", "--direct", "--quiet", "--out", dir.to_str().unwrap(), "--pop", "8", "--generations", "2"];
+        let mut all =
+            vec!["run", "--direct", "--quiet", "--out", dir.to_str().unwrap(), "--pop", "8", "--generations", "2"];
         all.extend(extra);
         let out = Command::new(binary("coordinator")).args(&all).output().expect("coordinator runs");
         assert!(!out.status.success(), "{extra:?} was accepted");
@@ -200,4 +202,26 @@ fn bad_external_problems_and_models_are_refused_naming_what_is_wrong() {
     assert!(run(&["--problem", "external:a/b"]).contains("unknown problem `external:a/b`"));
     assert!(run(&["--problem", "external:bnh"]).contains("needs --variables and --objectives"));
     assert!(run(&["--problem", "zdt1", "--model", &spec]).contains("--model is for --problem external:NAME"));
+}
+
+#[test]
+fn a_problem_external_table_runs_like_the_flags() {
+    let dir = scratch("external-toml");
+    let model = write_model(&dir);
+    let spec = format!("bnh=python3 {model}");
+    let args = problem("9", "8", "3");
+    let mut flags = strs(&args);
+    flags.extend(["--model", &spec]);
+    let from_flags = direct_front(&flags, &dir.join("flags"));
+    let config = dir.join("run.toml");
+    let toml = format!(
+        "[problem]\nname = \"external:bnh\"\n[problem.external]\nvariables = [{{ name = \"a\", lower = 0.0, upper = 1.0 }}, {{ name = \"b\", lower = -2.0, upper = 2.0 }}]\nobjectives = [\"f1\", \"f2\"]\nconstraints = [\"g1\"]\n[optimizer]\npop_size = 8\ngenerations = 3\nseed = 9\n[transport]\nmodels = [{:?}]\n",
+        spec
+    );
+    std::fs::write(&config, toml).unwrap();
+    let from_file = direct_front(&["--config", config.to_str().unwrap()], &dir.join("file"));
+    assert_eq!(from_file, from_flags);
+    // The effective configuration written beside the results repeats the run.
+    let saved = dir.join("flags/config.toml");
+    assert_eq!(direct_front(&["--config", saved.to_str().unwrap()], &dir.join("again")), from_flags);
 }

@@ -340,7 +340,8 @@ fn debug_rival_alone() {
     let impostor = Client::connect(&endpoint, Some(&role("worker"))).unwrap();
     let out = dir.join("bus");
     let cc = role("coordinator");
-    let mut args = vec!["run", "--connect", &endpoint, "--zenoh-config", cc.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let mut args =
+        vec!["run", "--connect", &endpoint, "--zenoh-config", cc.to_str().unwrap(), "--out", out.to_str().unwrap()];
     args.extend(BNH);
     let _coordinator = Proc::spawn("coordinator", &args, &dir, "coordinator");
     let real = impostor.wait_for_a_run();

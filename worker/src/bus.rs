@@ -67,8 +67,12 @@ pub(crate) async fn pull(
     while let Ok(reply) = replies.recv_async().await {
         match reply.result() {
             Ok(sample) => {
-                match protocol::open_answer(&pull.run, &pull.worker, pull.counter, &session::payload_bytes(sample.payload()))
-                {
+                match protocol::open_answer(
+                    &pull.run,
+                    &pull.worker,
+                    pull.counter,
+                    &session::payload_bytes(sample.payload()),
+                ) {
                     Ok(answer) => return (Ok(answer), warnings),
                     Err(e) => warnings.push(("forged-answer", format!("an answer to a pull that does not open: {e}"))),
                 }

@@ -341,7 +341,11 @@ impl Adapter {
 }
 
 /// Evaluates a lease on `threads` threads with the engine `--direct` uses; results in lease order.
-async fn evaluate(problem: Arc<dyn Problem>, items: Vec<protocol::WorkItem>, threads: usize) -> Vec<protocol::ResultItem> {
+async fn evaluate(
+    problem: Arc<dyn Problem>,
+    items: Vec<protocol::WorkItem>,
+    threads: usize,
+) -> Vec<protocol::ResultItem> {
     tokio::task::spawn_blocking(move || {
         let candidates: Vec<common::problems::Candidate<'_>> = items
             .iter()

@@ -120,7 +120,10 @@ fn check(meta: &RunMeta, allowed: &Allowed) -> Result<(), String> {
     meta.problem.check_budget().map_err(|e| format!("its problem is over the wire budget: {e}"))?;
     if let ProblemSpec::External(spec) = &meta.problem {
         let model = allowed.models.0.model(&spec.name).ok_or_else(|| {
-            format!("its problem is external model {}, which this worker does not have (--model {}=PROGRAM)", spec.name, spec.name)
+            format!(
+                "its problem is external model {}, which this worker does not have (--model {}=PROGRAM)",
+                spec.name, spec.name
+            )
         })?;
         spec.check_model(model.as_ref()).map_err(|e| format!("its problem does not fit this worker's model: {e}"))?;
     }
@@ -137,7 +140,10 @@ fn check(meta: &RunMeta, allowed: &Allowed) -> Result<(), String> {
 
 /// Builds a probed run's problem (off the async threads: sampling roads takes a while), an
 /// external one with its model from `models`.
-pub(crate) async fn build(meta: RunMeta, models: crate::models::Models) -> Result<(Arc<dyn Problem>, ProblemInfo), String> {
+pub(crate) async fn build(
+    meta: RunMeta,
+    models: crate::models::Models,
+) -> Result<(Arc<dyn Problem>, ProblemInfo), String> {
     let digest = meta.problem_digest;
     let problem = tokio::task::spawn_blocking(move || meta.problem.build_with(models.0.as_ref()))
         .await

@@ -176,7 +176,12 @@ impl ExternalSpec {
             if registered == wanted.as_slice() {
                 Ok(())
             } else {
-                Err(ExternalError::NamesDiffer { model: self.name.clone(), what, registered: registered.to_vec(), wanted })
+                Err(ExternalError::NamesDiffer {
+                    model: self.name.clone(),
+                    what,
+                    registered: registered.to_vec(),
+                    wanted,
+                })
             }
         };
         differ("variables", &interface.variables, self.variable_names())?;
@@ -336,7 +341,8 @@ mod tests {
             (Box::new(|s| s.objectives.clear()), "at least one variable and one objective"),
             (
                 Box::new(|s| {
-                    s.variables = (0..1025).map(|i| ExternalVariable { name: format!("x{i}"), lower: 0.0, upper: 1.0 }).collect()
+                    s.variables =
+                        (0..1025).map(|i| ExternalVariable { name: format!("x{i}"), lower: 0.0, upper: 1.0 }).collect()
                 }),
                 "1025 variables is over the protocol's 1024",
             ),
@@ -389,7 +395,10 @@ mod tests {
     fn scores_are_checked_by_count_finiteness_and_name() {
         let s = spec();
         assert!(scores_from_values(&s, &[1.0, 2.0], &[0.0]).is_ok());
-        assert_eq!(scores_from_values(&s, &[1.0], &[0.0]).unwrap_err(), "the model returned 1 objectives, the problem has 2");
+        assert_eq!(
+            scores_from_values(&s, &[1.0], &[0.0]).unwrap_err(),
+            "the model returned 1 objectives, the problem has 2"
+        );
         assert!(scores_from_values(&s, &[1.0, f64::INFINITY], &[0.0]).unwrap_err().contains("travel is not finite"));
         let map = |pairs: &[(&str, f64)]| pairs.iter().map(|(k, v)| (k.to_string(), *v)).collect::<BTreeMap<_, _>>();
         let (f, g) = (map(&[("comfort", 1.0), ("travel", 2.0)]), map(&[("g1", -0.5)]));

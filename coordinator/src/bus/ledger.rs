@@ -148,8 +148,8 @@ impl Ledger {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::problems::Scores;
     use crate::bus::dispatcher::PullId;
+    use common::problems::Scores;
     use protocol::{LeaseId, WorkItem};
 
     #[test]
@@ -160,8 +160,13 @@ mod tests {
         l.appeared(t(0), "b-2-00");
         l.appeared(t(0), "bad name");
         let items = (0..3).map(|index| WorkItem { generation: 0, index, x: vec![] }).collect();
-        let answer =
-            Answer { run: "r".into(), worker: "a-1-00".into(), pull: 1, acked: None, reply: Reply::Lease { lease: LeaseId(9), items } };
+        let answer = Answer {
+            run: "r".into(),
+            worker: "a-1-00".into(),
+            pull: 1,
+            acked: None,
+            reply: Reply::Lease { lease: LeaseId(9), items },
+        };
         l.action(t(1), &Action::Reply { pull: PullId(1), answer });
         for index in 0..3 {
             l.action(

@@ -118,8 +118,10 @@ impl ZenohEvaluator {
         let (commands, command_rx) = mpsc::unbounded_channel();
         let (results_tx, results) = mpsc::unbounded_channel();
         let digest = protocol::problem_digest(&problem);
-        let meta =
-            protocol::encode(&protocol::meta_message(&identity, &RunMeta { run: run.clone(), problem_digest: digest, problem }));
+        let meta = protocol::encode(&protocol::meta_message(
+            &identity,
+            &RunMeta { run: run.clone(), problem_digest: digest, problem },
+        ));
         let client_of_router = settings.client_of_router;
         let machine = Dispatcher::new(run.clone(), digest, shape, settings, rand::make_rng());
         let (token, meta_task, dispatcher, live, live_task) = runtime.block_on(async {

@@ -211,7 +211,8 @@ fn dispatcher_seconds_per_pull(workers: usize, pulls: usize, repeat: usize) -> f
     let run = identity::run_id("bench", &Identity::from_seed(&[1; 32]).public());
     let mut times = Vec::new();
     for _ in 0..repeat.max(1) {
-        let mut d = Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
+        let mut d =
+            Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
         let keys: Vec<Identity> = (0..workers).map(|i| Identity::from_seed(&seed_of(i))).collect();
@@ -306,7 +307,8 @@ fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
     let run = identity::run_id("bench", &Identity::from_seed(&[1; 32]).public());
     let (mut tokens, mut ticks) = (Vec::new(), Vec::new());
     for _ in 0..repeat.max(1) {
-        let mut d = Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
+        let mut d =
+            Dispatcher::new(run.clone(), 1, shape, settings.clone(), rand_chacha::ChaCha20Rng::seed_from_u64(1));
         let mut out = Vec::new();
         let mut now = Duration::ZERO;
         let items = (0..100).map(|i| WorkItem { generation: 1, index: i, x: vec![0.5, 0.5] });
@@ -332,7 +334,8 @@ fn dispatcher_costs_at_the_cap(cap: usize, repeat: usize) -> (f64, f64) {
         let newcomers = 1_000;
         let start = Instant::now();
         for i in 0..newcomers {
-            let name = identity::worker_name(&format!("newcomer-{i}"), &Identity::from_seed(&seed_of(cap + i)).public());
+            let name =
+                identity::worker_name(&format!("newcomer-{i}"), &Identity::from_seed(&seed_of(cap + i)).public());
             d.handle(now, Event::WorkerAppeared { name }, &mut out);
             out.clear();
         }

@@ -49,7 +49,8 @@ pub fn report(document: &FrontDocument, how: Pick) -> anyhow::Result<String> {
         };
         out.push_str(&format!("The chosen design ({how}) is row {} (marked *).\n\n", i + 1));
     }
-    let names: Vec<&String> = document.variables.iter().chain(&document.objectives).chain(&document.constraints).collect();
+    let names: Vec<&String> =
+        document.variables.iter().chain(&document.objectives).chain(&document.constraints).collect();
     out.push_str(&format!("| # | {} |\n", names.iter().map(|n| n.as_str()).collect::<Vec<_>>().join(" | ")));
     out.push_str(&format!("|---|{}\n", "---|".repeat(names.len())));
     for (i, d) in designs.iter().enumerate().take(MAX_ROWS) {

@@ -16,7 +16,6 @@ pub(crate) struct Prefetch {
     last_compute: Option<f64>,
 }
 
-
 impl Prefetch {
     pub(crate) fn new(max_at_hand: usize) -> Self {
         Self { max_at_hand: max_at_hand.max(2), quickest_pull: None, last_compute: None }
@@ -46,7 +45,6 @@ impl Prefetch {
 
 /// Results not yet acknowledged, oldest first (kept within a bound: an older batch dropped has
 /// had its candidates re-leased by then).
-
 
 /// A batch of results to deliver, and whether a pull out now carries it.
 struct Unacked {

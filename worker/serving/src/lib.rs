@@ -112,7 +112,10 @@ pub enum Action {
     /// Sign and send this pull (an [`Event::Answered`] follows, with its counter).
     Pull(Pull),
     /// Evaluate these candidates of a lease (an [`Event::Evaluated`] follows).
-    Evaluate { lease: LeaseId, items: Vec<WorkItem> },
+    Evaluate {
+        lease: LeaseId,
+        items: Vec<WorkItem>,
+    },
     /// Ask the bus whether the run's coordinator token is still there.
     CheckCoordinator(String),
     Log(LogLine),
@@ -127,7 +130,10 @@ pub enum Stopped {
     /// `--once`: the run served ended.
     RunEnded,
     /// Pinned to a run (`--run`, `--once`) this worker cannot serve: why.
-    Refused { run: String, reason: String },
+    Refused {
+        run: String,
+        reason: String,
+    },
 }
 
 /// Who this worker is and what it is told to do.
@@ -144,9 +150,15 @@ pub struct Identity {
 
 enum Phase {
     /// No run: looking for one.
-    Looking { next_look: Now, asked: bool, probing: bool },
+    Looking {
+        next_look: Now,
+        asked: bool,
+        probing: bool,
+    },
     /// A run was chosen: its problem is being built.
-    Building { run: String },
+    Building {
+        run: String,
+    },
     Serving(Box<Run>),
     Stopped,
 }

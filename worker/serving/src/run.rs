@@ -260,9 +260,13 @@ impl Run {
                 self.n_leases += 1;
                 let (run, n) = (&self.id, items.len());
                 if self.n_leases == 1 {
-                    self.notes.push(LogLine { level: Level::Info, text: format!("run {run}: first lease, {n} candidates") });
+                    self.notes
+                        .push(LogLine { level: Level::Info, text: format!("run {run}: first lease, {n} candidates") });
                 }
-                self.notes.push(LogLine { level: Level::Debug, text: format!("run {run}: lease received: {lease}, {n} candidates") });
+                self.notes.push(LogLine {
+                    level: Level::Debug,
+                    text: format!("run {run}: lease received: {lease}, {n} candidates"),
+                });
                 self.queued.push_back((lease, items));
             }
             Reply::Wait { retry_after_ms } => {

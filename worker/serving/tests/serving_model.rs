@@ -139,7 +139,12 @@ impl World {
                     self.out.clear();
                 }
                 Action::Pull(p) => {
-                    assert!(p.counter > self.last_counter, "counters increase: {} after {}", p.counter, self.last_counter);
+                    assert!(
+                        p.counter > self.last_counter,
+                        "counters increase: {} after {}",
+                        p.counter,
+                        self.last_counter
+                    );
                     self.last_counter = p.counter;
                     if let Some(b) = &p.results {
                         assert!(self.evaluated.contains(&b.lease), "results of a lease never evaluated");
@@ -291,4 +296,3 @@ proptest! {
         prop_assert!(w.stopped || w.h.s.run().is_none() || w.build.is_some(), "still serving a run that never answers");
     }
 }
-

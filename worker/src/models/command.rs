@@ -70,7 +70,10 @@ impl ModelCommand {
             .ok_or_else(|| format!("model `{}` is not NAME=PROGRAM [ARGS]", protocol::printable(text, 60)))?;
         let name = name.trim();
         if !valid_model_name(name) {
-            return Err(format!("model name `{}` is not 1 to 64 bytes of [A-Za-z0-9_.-]", protocol::printable(name, 60)));
+            return Err(format!(
+                "model name `{}` is not 1 to 64 bytes of [A-Za-z0-9_.-]",
+                protocol::printable(name, 60)
+            ));
         }
         let mut words = split_words(command).map_err(|e| format!("model {name}: {e}"))?.into_iter();
         let program = words.next().ok_or_else(|| format!("model {name}: no program after `{name}=`"))?;
@@ -119,7 +122,10 @@ mod tests {
         let m = ModelCommand::parse("quarter_car=python3 model.py --gain 2 missing.txt", &dir).unwrap();
         assert_eq!(m.name, "quarter_car");
         assert_eq!(m.program, PathBuf::from("python3"));
-        assert_eq!(m.args, [dir.join("model.py").display().to_string(), "--gain".into(), "2".into(), "missing.txt".into()]);
+        assert_eq!(
+            m.args,
+            [dir.join("model.py").display().to_string(), "--gain".into(), "2".into(), "missing.txt".into()]
+        );
         let m = ModelCommand::parse("m=./model.py", &dir).unwrap();
         assert_eq!(m.program, dir.join("./model.py"));
         for (bad, needle) in [

@@ -146,7 +146,10 @@ mod tests {
         let x = [0.1 + 0.2, -1e-300];
         let c = Candidate { generation: 3, index: 17, x: &x };
         let text = params(&spec(), &c);
-        assert_eq!(text, "{\"variables\": {\"a\": 0.30000000000000004, \"b\": -1e-300}, \"generation\": 3, \"index\": 17}\n");
+        assert_eq!(
+            text,
+            "{\"variables\": {\"a\": 0.30000000000000004, \"b\": -1e-300}, \"generation\": 3, \"index\": 17}\n"
+        );
         let back: Value = serde_json::from_str(&text).unwrap();
         assert_eq!(back["variables"]["a"].as_f64().unwrap().to_bits(), x[0].to_bits());
         assert_eq!(back["variables"]["b"].as_f64().unwrap().to_bits(), x[1].to_bits());

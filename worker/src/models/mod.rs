@@ -37,7 +37,10 @@ impl Registry {
     /// Registers `model` under `name`; a name given twice is refused.
     pub fn register(&mut self, name: &str, model: Arc<dyn Model>) -> Result<(), String> {
         if !valid_model_name(name) {
-            return Err(format!("model name `{}` is not 1 to 64 bytes of [A-Za-z0-9_.-]", protocol::printable(name, 60)));
+            return Err(format!(
+                "model name `{}` is not 1 to 64 bytes of [A-Za-z0-9_.-]",
+                protocol::printable(name, 60)
+            ));
         }
         if self.models.insert(name.to_string(), model).is_some() {
             return Err(format!("model {name} is registered twice"));

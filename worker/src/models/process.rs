@@ -34,7 +34,11 @@ impl Tail {
     pub fn text(&self) -> String {
         let start = self.kept.len().saturating_sub(TAIL_BYTES);
         let text = String::from_utf8_lossy(&self.kept[start..]);
-        let cut = if self.total > TAIL_BYTES as u64 { format!("[last {TAIL_BYTES} of {} bytes] ", self.total) } else { String::new() };
+        let cut = if self.total > TAIL_BYTES as u64 {
+            format!("[last {TAIL_BYTES} of {} bytes] ", self.total)
+        } else {
+            String::new()
+        };
         cut + &protocol::printable(text.trim_end(), TAIL_BYTES)
     }
 }
@@ -149,7 +153,11 @@ mod tests {
         let f = sh("head -c 3000000 /dev/zero | tr '\\0' x; printf END", Duration::from_secs(20));
         assert_eq!(f.stdout.total, 3_000_003);
         let text = f.stdout.text();
-        assert!(text.starts_with("[last 4096 of 3000003 bytes]") && text.ends_with("xEND") && text.len() < 4200, "{}", text.len());
+        assert!(
+            text.starts_with("[last 4096 of 3000003 bytes]") && text.ends_with("xEND") && text.len() < 4200,
+            "{}",
+            text.len()
+        );
     }
 
     #[test]
@@ -170,7 +178,13 @@ mod tests {
     #[test]
     fn a_missing_program_is_an_error_to_report() {
         let dir = std::env::temp_dir();
-        let job = Job { program: Path::new("/nonexistent/model"), args: &[], dir: &dir, env: &[], timeout: Duration::from_secs(1) };
+        let job = Job {
+            program: Path::new("/nonexistent/model"),
+            args: &[],
+            dir: &dir,
+            env: &[],
+            timeout: Duration::from_secs(1),
+        };
         assert_eq!(run(&job).unwrap_err().kind(), std::io::ErrorKind::NotFound);
     }
 }

@@ -102,18 +102,32 @@ impl ProgramModel {
 
     /// Runs the program once in `dir` with `params` and `env`, within `timeout`; the bytes of its
     /// `results.json` (at most `limit`).
-    fn run_in(&self, dir: &Path, params: &str, env: &mut Vec<(String, String)>, timeout: Duration, limit: u64) -> Result<Vec<u8>, Failure> {
+    fn run_in(
+        &self,
+        dir: &Path,
+        params: &str,
+        env: &mut Vec<(String, String)>,
+        timeout: Duration,
+        limit: u64,
+    ) -> Result<Vec<u8>, Failure> {
         let (params_path, results_path) = (dir.join("params.json"), dir.join("results.json"));
         std::fs::write(&params_path, params)
             .map_err(|e| Failure::new(Fault::Setup, format!("cannot write params.json: {e}")))?;
         env.push(("SO_PARAMS".into(), params_path.display().to_string()));
         env.push(("SO_RESULTS".into(), results_path.display().to_string()));
-        let job = process::Job { program: &self.command.program, args: &self.command.args, dir, env: env.as_slice(), timeout };
-        let finished = process::run(&job).map_err(|e| {
-            Failure::new(Fault::Start, format!("cannot start {}: {e}", self.command.program.display()))
-        })?;
+        let job = process::Job {
+            program: &self.command.program,
+            args: &self.command.args,
+            dir,
+            env: env.as_slice(),
+            timeout,
+        };
+        let finished = process::run(&job)
+            .map_err(|e| Failure::new(Fault::Start, format!("cannot start {}: {e}", self.command.program.display())))?;
         let failed = match &finished.ended {
-            Ended::TimedOut => Some((Fault::Timeout, format!("the model ran over {timeout:?} and was killed with its process group"))),
+            Ended::TimedOut => {
+                Some((Fault::Timeout, format!("the model ran over {timeout:?} and was killed with its process group")))
+            }
             Ended::Exited(status) if !status.success() => Some((
                 Fault::Status,
                 match (status.code(), status.signal()) {
@@ -127,7 +141,11 @@ impl ProgramModel {
         if let Some((fault, reason)) = failed {
             return Err(Failure { fault, reason, output: Some(finished) });
         }
-        read_bounded(&results_path, limit).map_err(|reason| Failure { fault: Fault::Results, reason, output: Some(finished) })
+        read_bounded(&results_path, limit).map_err(|reason| Failure {
+            fault: Fault::Results,
+            reason,
+            output: Some(finished),
+        })
     }
 
     /// Removes a work directory unless asked to keep them; what the log says of it.
@@ -151,7 +169,13 @@ impl ProgramModel {
             }
             line
         };
-        self.log.lock().expect("model log lock").log(self.start.elapsed(), Level::Warn, failure.fault.key(), text, &mut lines);
+        self.log.lock().expect("model log lock").log(
+            self.start.elapsed(),
+            Level::Warn,
+            failure.fault.key(),
+            text,
+            &mut lines,
+        );
         for line in lines {
             tracing::warn!("{}", line.text);
         }
@@ -167,13 +191,21 @@ impl ProgramModel {
         let outcome = self.run_in(&dir, &exchange::params(spec, c), &mut env, self.settings.timeout, limit);
         let place = self.done_with(&dir);
         let text = outcome.map_err(|f| self.report(&what, f, &place))?;
-        exchange::results(spec, &text).map_err(|reason| self.report(&what, Failure::new(Fault::Results, reason), &place))
+        exchange::results(spec, &text)
+            .map_err(|reason| self.report(&what, Failure::new(Fault::Results, reason), &place))
     }
 
     /// Candidates in one run.
     fn evaluate_batch(&self, spec: &ExternalSpec, part: &[Candidate<'_>]) -> Vec<Evaluation> {
         let what = match (part.first(), part.last()) {
-            (Some(a), Some(b)) => format!("batch of {} (generation {} index {} to generation {} index {})", part.len(), a.generation, a.index, b.generation, b.index),
+            (Some(a), Some(b)) => format!(
+                "batch of {} (generation {} index {} to generation {} index {})",
+                part.len(),
+                a.generation,
+                a.index,
+                b.generation,
+                b.index
+            ),
             _ => return Vec::new(),
         };
         let all = |reason: String| -> Vec<Evaluation> { vec![Err(reason); part.len()] };
@@ -231,10 +263,14 @@ impl Model for ProgramModel {
         if self.settings.batch {
             let part = candidates.len().div_ceil(threads).max(1);
             return std::thread::scope(|scope| {
-                let runs: Vec<_> =
-                    candidates.chunks(part).map(|p| (p.len(), scope.spawn(move || self.evaluate_batch(spec, p)))).collect();
+                let runs: Vec<_> = candidates
+                    .chunks(part)
+                    .map(|p| (p.len(), scope.spawn(move || self.evaluate_batch(spec, p))))
+                    .collect();
                 runs.into_iter()
-                    .flat_map(|(n, run)| run.join().unwrap_or_else(|_| vec![Err("the model runner panicked".into()); n]))
+                    .flat_map(|(n, run)| {
+                        run.join().unwrap_or_else(|_| vec![Err("the model runner panicked".into()); n])
+                    })
                     .collect()
             });
         }
@@ -286,7 +322,10 @@ mod tests {
 
     fn model(script: &str, batch: bool, work_root: &Path, timeout: Duration) -> ProgramModel {
         let command = ModelCommand { name: "m".into(), program: "sh".into(), args: vec!["-c".into(), script.into()] };
-        ProgramModel::new(command, ProgramSettings { batch, timeout, keep_work_dirs: false, work_root: work_root.into() })
+        ProgramModel::new(
+            command,
+            ProgramSettings { batch, timeout, keep_work_dirs: false, work_root: work_root.into() },
+        )
     }
 
     /// f1 = a, f2 = b from the environment; fails, hangs or lies on chosen `b`.
@@ -345,7 +384,10 @@ json.dump({{"results": r}}, open("results.json", "w"))'"#,
             if i % 3 == 2 {
                 assert_eq!(result, &Err("the model: last one".into()));
             } else {
-                assert_eq!(result, &Ok(Scores { objectives: vec![i as f64 / 8.0, 10.0 + i as f64], constraints: vec![] }));
+                assert_eq!(
+                    result,
+                    &Ok(Scores { objectives: vec![i as f64 / 8.0, 10.0 + i as f64], constraints: vec![] })
+                );
             }
         }
         assert_eq!(std::fs::read_dir(&work).unwrap().count(), 0);

@@ -72,7 +72,11 @@ impl Harness {
 
     /// The last pull sent.
     pub fn last_pull(&self) -> Pull {
-        self.actions.iter().rev().find_map(|a| if let Action::Pull(p) = a { Some(p.clone()) } else { None }).expect("a pull")
+        self.actions
+            .iter()
+            .rev()
+            .find_map(|a| if let Action::Pull(p) = a { Some(p.clone()) } else { None })
+            .expect("a pull")
     }
 
     /// The pulls sent so far.
@@ -100,7 +104,9 @@ impl Harness {
     pub fn evaluations(&self) -> Vec<(LeaseId, Vec<WorkItem>)> {
         self.actions
             .iter()
-            .filter_map(|a| if let Action::Evaluate { lease, items } = a { Some((*lease, items.clone())) } else { None })
+            .filter_map(
+                |a| if let Action::Evaluate { lease, items } = a { Some((*lease, items.clone())) } else { None },
+            )
             .collect()
     }
 }
