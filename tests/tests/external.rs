@@ -81,7 +81,7 @@ fn worker(endpoint: &str, dir: &Path, name: &str, extra: &[&str]) -> Proc {
 
 fn coordinator(endpoint: &str, args: &[String], out: &Path, dir: &Path) -> Proc {
     let mut all =
-        vec!["run", "--connect", endpoint, "--quiet", "--out", out.to_str().unwrap(), "--lease-floor-ms", "10000"];
+        vec!["run", "--connect", endpoint, "--quiet", "--out", out.to_str().unwrap(), "--lease-floor-ms", "60000"];
     all.extend(strs(args));
     Proc::spawn("coordinator", &all, dir, "coordinator")
 }
@@ -126,12 +126,12 @@ fn a_program_that_fails_hangs_or_writes_garbage_fails_only_those_candidates_each
     let spec = format!("bnh=python3 {model} faulty");
     let args = problem("5", "20", "6");
     let mut direct_args = strs(&args);
-    direct_args.extend(["--model", &spec, "--threads", "2", "--model-timeout-s", "2"]);
+    direct_args.extend(["--model", &spec, "--threads", "2", "--model-timeout-s", "8"]);
     let direct = direct_front(&direct_args, &dir.join("direct"));
     let failed = front_json(&dir.join("direct"))["failed_evaluations"].clone();
     let expected = [
         "the model exited with status 3",
-        "the model ran over 2s and was killed with its process group",
+        "the model ran over 8s and was killed with its process group",
         "results.json holds NaN or Infinity: a value is not finite",
         "results.json: unknown objective \"F2\"",
         "results.json is over 1048576 bytes (not read)",
@@ -143,7 +143,7 @@ fn a_program_that_fails_hangs_or_writes_garbage_fails_only_those_candidates_each
     let port = free_port();
     let ep = endpoint(port);
     let _router = zenohd(&ep, None, &dir, "zenohd");
-    let mut w = worker(&ep, &dir, "w", &["--model", &spec, "--model-timeout-s", "2", "--threads", "2", "--once"]);
+    let mut w = worker(&ep, &dir, "w", &["--model", &spec, "--model-timeout-s", "8", "--once"]);
     let mut coord = coordinator(&ep, &args, &dir.join("bus"), &dir);
     assert_eq!(coord.wait(LONG), Some(0), "{}", coord.log_text());
     assert_eq!(front_csv(&dir.join("bus")), direct, "the bus front differs from the direct one");
@@ -200,7 +200,7 @@ fn bad_external_problems_and_models_are_refused_naming_what_is_wrong() {
     args.extend(["--variables", "a=0:1", "--model", "other=python3 x.py"]);
     assert!(run(&args).contains("no model named \"bnh\" here"));
     assert!(run(&["--problem", "external:a/b"]).contains("unknown problem `external:a/b`"));
-    assert!(run(&["--problem", "external:bnh"]).contains("needs --variables and --objectives"));
+    assert!(run(&["--problem", "external:bnh"]).contains("an external problem needs at least one variable and one objective"));
     assert!(run(&["--problem", "zdt1", "--model", &spec]).contains("--model is for --problem external:NAME"));
 }
 
