@@ -200,7 +200,10 @@ fn bad_external_problems_and_models_are_refused_naming_what_is_wrong() {
     args.extend(["--variables", "a=0:1", "--model", "other=python3 x.py"]);
     assert!(run(&args).contains("no model named \"bnh\" here"));
     assert!(run(&["--problem", "external:a/b"]).contains("unknown problem `external:a/b`"));
-    assert!(run(&["--problem", "external:bnh"]).contains("an external problem needs at least one variable and one objective"));
+    assert!(
+        run(&["--problem", "external:bnh"])
+            .contains("an external problem needs at least one variable and one objective")
+    );
     assert!(run(&["--problem", "zdt1", "--model", &spec]).contains("--model is for --problem external:NAME"));
 }
 
