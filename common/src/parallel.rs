@@ -30,7 +30,7 @@ pub fn evaluate_in_parallel<P: Problem + ?Sized>(problem: &P, xs: &[Vec<f64>], t
 
 /// `problem`'s evaluation of `xs`, or every design failed if it panics (or returns a result count
 /// that is not the batch's).
-fn guarded(problem: &dyn Problem, xs: &[Vec<f64>]) -> Vec<Evaluation> {
+fn guarded<P: Problem + ?Sized>(problem: &P, xs: &[Vec<f64>]) -> Vec<Evaluation> {
     // Nothing observed after a panic: the problem's batch is thrown away whole.
     match catch_unwind(AssertUnwindSafe(|| problem.evaluate_batch(xs))) {
         Ok(results) if results.len() == xs.len() => results,

@@ -47,7 +47,8 @@ fn what_a_run_publishes_the_dashboard_believes_and_shows() {
     config.transport.threads = Some(1);
     let (tap, mut feed) = Tap::new();
     let stop = AtomicBool::new(false);
-    run_study(&config, None, &StudyHooks { stop: &stop, quiet: true, tap: Some(tap), observer: None }).expect("the study runs");
+    run_study(&config, None, &StudyHooks { stop: &stop, quiet: true, tap: Some(tap), observer: None })
+        .expect("the study runs");
     let _ = std::fs::remove_dir_all(&out);
 
     let mut samples = Vec::new();
