@@ -33,8 +33,10 @@ step "installing ${requirements[*]}" "$venv/bin/pip" install "${requirements[@]}
 export PATH="$venv/bin:$PATH"
 # The build backend is the pinned maturin just installed (no isolated build environment to fetch).
 step "building and installing the package" "$venv/bin/pip" install --no-build-isolation "$here"
+# The whole workspace with its tests' features, as the README's test command builds it: after
+# that command nothing is rebuilt (building only the two binaries would unify other features).
 step "building coordinator and worker" cargo build --release --manifest-path "$repo/Cargo.toml" \
-    --bin coordinator --bin worker
+    --workspace --all-targets
 zenohd=$(bash "$repo/deploy/zenoh/install-zenohd.sh" 2>"$log") || {
     tail -n 60 "$log"
     echo "python tests: 0 passed, 1 failed"

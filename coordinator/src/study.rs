@@ -46,8 +46,11 @@ pub struct StudyHooks<'a> {
     /// The feed of a dashboard in this process that shows the study's runs, if any.
     pub tap: Option<Tap>,
     /// Told each job's label and history row after every generation (the Python package's progress).
-    pub observer: Option<&'a dyn Fn(&str, &HistoryRow)>,
+    pub observer: Option<GenerationObserver<'a>>,
 }
+
+/// Told a job's label and its history row after every generation.
+pub type GenerationObserver<'a> = &'a dyn Fn(&str, &HistoryRow);
 
 /// Runs (or resumes) a study and writes everything into the output directory, stopping after the
 /// generation under way once `hooks.stop` is set.

@@ -194,10 +194,11 @@ fn pure_code_reads_no_clock_no_environment_and_no_os_randomness() {
         "coordinator/src/bus/ledger.rs",
         "coordinator/src/live",
     ]);
-    // The one place a pure crate starts threads: a batch spread over cores, joined before it
-    // returns. The diagnostic problem stands in for a costly simulator when deployments are
-    // tested: it spends real time (busy or asleep) and may abort, by design.
-    let except = ["common/src/parallel.rs", "common/src/problems/diagnostic.rs"];
+    // The places a pure crate starts threads, scoped and joined before they return, results kept
+    // by position: a batch spread over cores, and the accuracy table's roads. The diagnostic
+    // problem stands in for a costly simulator when deployments are tested: it spends real time
+    // (busy or asleep) and may abort, by design.
+    let except = ["common/src/parallel.rs", "common/src/simulate/accuracy.rs", "common/src/problems/diagnostic.rs"];
     let broken = offending(&places, &except, IMPURE);
     assert!(
         broken.is_empty(),

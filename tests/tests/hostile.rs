@@ -325,7 +325,7 @@ fn a_party_that_answers_every_pull_learns_nothing_it_can_pull_with() {
     let hostile = Hostile::connect(&endpoint);
     let (captured_tx, mut captured_rx) = tokio::sync::mpsc::unbounded_channel::<(String, Vec<u8>)>();
     let forger_key = Arc::new(fresh_identity());
-    let _capture = hostile.rt.block_on(async {
+    hostile.rt.block_on(async {
         let q = hostile.session.declare_queryable(keys::of_every_run("pull")).await.unwrap();
         tokio::spawn(async move {
             let mut kept = Vec::new();
@@ -359,7 +359,7 @@ fn a_party_that_answers_every_pull_learns_nothing_it_can_pull_with() {
                     kept.clear();
                 }
             }
-        })
+        });
     });
     let s = Scenario::with_router(dir, endpoint, router, hostile, SLOW, &[]);
     let honest = s.honest_worker("honest");

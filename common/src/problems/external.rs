@@ -326,10 +326,13 @@ mod tests {
         }
     }
 
+    /// A change that makes a spec bad, and what the error must say.
+    type BadCase = (Box<dyn Fn(&mut ExternalSpec)>, &'static str);
+
     #[test]
     fn a_good_spec_passes_and_every_bad_one_is_named() {
         assert_eq!(spec().validate(), Ok(()));
-        let cases: Vec<(Box<dyn Fn(&mut ExternalSpec)>, &str)> = vec![
+        let cases: Vec<BadCase> = vec![
             (Box::new(|s| s.variables[1].lower = 4000.0), "variable \"c\": the range 4000:4000 is empty"),
             (Box::new(|s| s.variables[0].upper = f64::INFINITY), "variable \"k\": the range"),
             (Box::new(|s| s.variables[1].name = "k".into()), "the name \"k\" is given twice"),

@@ -10,7 +10,8 @@
 //! bounded here (a wait is capped, a lease out of bounds refuses the run). What holds whatever
 //! coordinators do (checked by `tests/serving_model.rs`):
 //! - while it serves a run, a pull is out (or due within `longest_wait` or the backoff), so the
-//!   coordinator can tell it alive; at most `max_pulls_out` are out at once;
+//!   coordinator can tell it alive, unless it is leaving the run as lost (it then only waits for
+//!   the evaluation under way); at most `max_pulls_out` are out at once;
 //! - each result batch rides on one pull at a time, and is kept until a reply acknowledges it
 //!   (within `max_unacked`); every lease taken is evaluated exactly once;
 //! - it leaves a run whose coordinator stops answering validly, token or not, and comes back to
@@ -227,11 +228,18 @@ impl Serving {
 
     /// Sizes of its tables, to check that they stay bounded.
     pub fn footprint(&self) -> Footprint {
-        let (pulls_out, at_hand, unacked) = match &self.phase {
+        let (pulls_out, at_hand, unacked, leaving_lost) = match &self.phase {
             Phase::Serving(r) => r.footprint(),
-            _ => (0, 0, 0),
+            _ => (0, 0, 0, false),
         };
-        Footprint { remembered_runs: self.memory.len(), other_runs: self.others.len(), pulls_out, at_hand, unacked }
+        Footprint {
+            remembered_runs: self.memory.len(),
+            other_runs: self.others.len(),
+            pulls_out,
+            at_hand,
+            unacked,
+            leaving_lost,
+        }
     }
 
     /// When the policy next has something to do without an event (the adapter sleeps until then).
@@ -509,6 +517,8 @@ pub struct Footprint {
     pub pulls_out: usize,
     pub at_hand: usize,
     pub unacked: usize,
+    /// The run served is lost and being left (after the evaluation under way).
+    pub leaving_lost: bool,
 }
 
 /// A keyed FNV-1a of a run id, to order runs at random.

@@ -117,8 +117,10 @@ impl Run {
         self.queued.len() + usize::from(self.evaluating.is_some())
     }
 
-    pub(crate) fn footprint(&self) -> (usize, usize, usize) {
-        (self.pulls.len(), self.at_hand(), self.deliveries.len())
+    /// Pulls out, leases at hand, batches unacknowledged, and whether the run is being left as
+    /// lost (no pull goes out then: the worker only waits for its evaluation to end).
+    pub(crate) fn footprint(&self) -> (usize, usize, usize, bool) {
+        (self.pulls.len(), self.at_hand(), self.deliveries.len(), self.leaving == Some(Leaving::Lost))
     }
 
     /// Does what is due now; `Some` when the run is over for this worker.

@@ -170,8 +170,9 @@ impl World {
         assert!(f.unacked <= self.s.max_unacked, "{f:?}");
         assert!(f.remembered_runs <= 2 * self.s.remembered_runs, "{f:?}");
         assert!(f.other_runs <= 6, "{f:?}");
-        // Serving: a pull is out, or one is due soon.
+        // Serving: a pull is out, or one is due soon (unless the run is lost and being left).
         if f.pulls_out == 0
+            && !f.leaving_lost
             && self.h.s.run().is_some()
             && self.build.is_none()
             && let Some(next) = self.h.s.next_deadline(self.h.now)
