@@ -50,7 +50,9 @@ def test_the_trace_is_the_cli_trace_and_a_dataframe(cli_simulate, tmp_path):
         assert values.tolist() == [float(r[name]) for r in rows], name
     frame = result.to_pandas()
     assert frame.index.name == "t_s" and len(frame) == len(rows)
-    assert frame["roll_rad"].abs().max() == result.metrics["max_roll"]
+    # The peak is the interpolant's (dense output): at or above the largest sample, and close.
+    sampled = frame["roll_rad"].abs().max()
+    assert sampled <= result.metrics["max_roll"] <= sampled * (1 + 1e-3)
     with pytest.raises(ValueError, match="trace=True"):
         so.simulate("passive", mid_design("passive")).to_pandas()
 
