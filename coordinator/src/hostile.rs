@@ -243,17 +243,7 @@ pub async fn fake_run(session: &zenoh::Session, problem: ProblemSpec, answers: O
         attack.spawn(async move {
             while let Ok(q) = p.recv_async().await {
                 let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-                if let Ok(Message::Pull(signed)) = protocol::decode(&bytes)
-                    && let Ok(pull) = signed.peek::<Pull>()
-                {
-                    let answer = Answer {
-                        run: run.clone(),
-                        worker: pull.worker.clone(),
-                        pull: pull.counter,
-                        acked: pull.results.as_ref().map(|r| r.lease),
-                        reply: answers(&pull),
-                    };
-                    let bytes = protocol::encode(&protocol::answer_message(&key, &answer));
+                if let Some(bytes) = answer_to(&key, &run, &bytes, |pull| answers(pull)) {
                     let _ = q.reply(q.key_expr().clone(), bytes).await;
                 }
             }
@@ -263,6 +253,22 @@ pub async fn fake_run(session: &zenoh::Session, problem: ProblemSpec, answers: O
         attack._tokens.push(t);
     }
     (run, attack)
+}
+
+/// The answer that `key` signs, as run `run`'s coordinator would address it, to the pull in
+/// `bytes` (acknowledging what it carried), saying what `reply` makes of the pull; None when the
+/// bytes are not a pull.
+pub fn answer_to(key: &Identity, run: &str, bytes: &[u8], reply: impl FnOnce(&Pull) -> Reply) -> Option<Vec<u8>> {
+    let Ok(Message::Pull(signed)) = protocol::decode(bytes) else { return None };
+    let pull = signed.peek::<Pull>().ok()?;
+    let answer = Answer {
+        run: run.into(),
+        worker: pull.worker.clone(),
+        pull: pull.counter,
+        acked: pull.results.as_ref().map(|r| r.lease),
+        reply: reply(&pull),
+    };
+    Some(protocol::encode(&protocol::answer_message(key, &answer)))
 }
 
 /// Answers that hand out endless work: leases of 8 candidates at `x` (generation 1).

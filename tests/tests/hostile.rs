@@ -13,7 +13,7 @@ use common::problems::{Benchmark, Diagnostic, ProblemSpec, Scores};
 use coordinator::hostile::{self, Claim, Forger, fresh_identity, send};
 use end_to_end::*;
 use protocol::identity;
-use protocol::{self, Answer, LeaseId, Message, Pull, Refusal, Reply, ResultBatch, ResultItem, RunMeta, keys};
+use protocol::{self, LeaseId, Message, Pull, Refusal, Reply, ResultBatch, ResultItem, RunMeta, keys};
 
 const LONG: Duration = Duration::from_secs(120);
 /// The run the issue broke: ZDT1, pop 20, 10 generations, one honest worker.
@@ -340,17 +340,8 @@ fn a_party_that_answers_every_pull_learns_nothing_it_can_pull_with() {
                 }
                 if kept.len() % 2 == 0 {
                     // A refusal signed by the attacker's key: it opens for no run.
-                    if let Ok(Message::Pull(signed)) = protocol::decode(&bytes)
-                        && let Ok(pull) = signed.peek::<Pull>()
-                    {
-                        let answer = Answer {
-                            run: run.clone(),
-                            worker: pull.worker,
-                            pull: pull.counter,
-                            acked: None,
-                            reply: Reply::Refused(Refusal::ProblemDiffers),
-                        };
-                        let forged = protocol::encode(&protocol::answer_message(&forger_key, &answer));
+                    let refusal = |_: &Pull| Reply::Refused(Refusal::ProblemDiffers);
+                    if let Some(forged) = hostile::answer_to(&forger_key, &run, &bytes, refusal) {
                         let _ = query.reply(query.key_expr().clone(), forged).await;
                     }
                 }
@@ -466,18 +457,8 @@ fn a_run_whose_keys_someone_else_declares_still_ends_with_its_own_front() {
         kept.push(tokio::spawn(async move {
             while let Ok(q) = p.recv_async().await {
                 let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-                if let Ok(Message::Pull(signed)) = protocol::decode(&bytes)
-                    && let Ok(pull) = signed.peek::<Pull>()
-                {
-                    let answer = Answer {
-                        run: r.clone(),
-                        worker: pull.worker,
-                        pull: pull.counter,
-                        acked: None,
-                        reply: Reply::Done,
-                    };
-                    let _ =
-                        q.reply(q.key_expr().clone(), protocol::encode(&protocol::answer_message(&key, &answer))).await;
+                if let Some(forged) = hostile::answer_to(&key, &r, &bytes, |_| Reply::Done) {
+                    let _ = q.reply(q.key_expr().clone(), forged).await;
                 }
             }
         }));
