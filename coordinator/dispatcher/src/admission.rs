@@ -35,11 +35,17 @@ impl Allowance {
     }
 }
 
-/// The last pull counter of each name seen lately, within a bound (the oldest names are
-/// forgotten first; a replay of a forgotten name's pull still needs a certified signature and
-/// the name's token, and what it can do is hand back results already counted or take one lease).
+/// How far behind the highest counter a pull may arrive and still count, once: a worker sends
+/// its pulls from concurrent tasks, so they can reach the coordinator out of order.
+pub(crate) const REORDER_WINDOW: u64 = 64;
+
+/// The pull counters of each name seen lately, within a bound (the oldest names are forgotten
+/// first; a replay of a forgotten name's pull still needs a certified signature and the name's
+/// token, and what it can do is hand back results already counted or take one lease). Per name,
+/// the highest counter and which of the [`REORDER_WINDOW`] below it were seen, as IPsec's
+/// anti-replay window: each counter counts once, late ones within the window included.
 pub(crate) struct SeenCounters {
-    last: HashMap<Box<str>, u64>,
+    last: HashMap<Box<str>, (u64, u64)>,
     order: VecDeque<Box<str>>,
     cap: usize,
 }
@@ -53,13 +59,25 @@ impl SeenCounters {
         self.last.len()
     }
 
-    /// Takes `counter` for `name` if it is above the last one seen; false for a replay.
+    /// Takes `counter` for `name` if it was not seen and is not older than the window below the
+    /// highest one seen; false for a replay.
     pub(crate) fn advance(&mut self, name: &str, counter: u64) -> bool {
         match self.last.get_mut(name) {
-            Some(last) if counter <= *last => false,
-            Some(last) => {
-                *last = counter;
-                true
+            // `seen` bit i: counter `highest - 1 - i` was taken.
+            Some((highest, seen)) => {
+                if counter > *highest {
+                    let shift = counter - *highest;
+                    *seen = if shift > REORDER_WINDOW { 0 } else { ((*seen << 1) | 1) << (shift - 1) };
+                    *highest = counter;
+                    true
+                } else {
+                    let behind = *highest - counter;
+                    if behind == 0 || behind > REORDER_WINDOW || *seen & (1 << (behind - 1)) != 0 {
+                        return false;
+                    }
+                    *seen |= 1 << (behind - 1);
+                    true
+                }
             }
             None => {
                 if self.last.len() >= self.cap
@@ -67,7 +85,7 @@ impl SeenCounters {
                 {
                     self.last.remove(&old);
                 }
-                self.last.insert(name.into(), counter);
+                self.last.insert(name.into(), (counter, 0));
                 self.order.push_back(name.into());
                 true
             }
@@ -149,7 +167,13 @@ mod tests {
     fn counters_refuse_replays_and_stay_bounded() {
         let mut seen = SeenCounters::new(64);
         assert!(seen.advance("a", 1) && seen.advance("a", 5));
-        assert!(!seen.advance("a", 5) && !seen.advance("a", 2), "not above the last");
+        assert!(!seen.advance("a", 5) && !seen.advance("a", 1), "seen already");
+        assert!(seen.advance("a", 3) && seen.advance("a", 2), "late but within the window, once");
+        assert!(!seen.advance("a", 3) && !seen.advance("a", 2));
+        assert!(seen.advance("a", 70) && seen.advance("a", 6), "64 behind: still counts");
+        assert!(!seen.advance("a", 5), "65 behind: too old");
+        assert!(seen.advance("a", 1000) && !seen.advance("a", 70) && seen.advance("a", 999));
+        assert!(seen.advance("a", 1000 + 64) && !seen.advance("a", 999) && seen.advance("a", 1001));
         for i in 0..1000 {
             seen.advance(&format!("w{i}"), 1);
         }

@@ -529,6 +529,33 @@ fn replayed_misdirected_and_forged_pulls_are_refused() {
     }
 }
 
+/// Finding (the suite on a fresh machine): a worker sends its pulls from concurrent tasks, so
+/// pull 9 can reach the coordinator before pull 8; the strict "above the last" guard refused the
+/// honest late one as a replay. Now a counter counts once within a window of 64 below the
+/// highest: late pulls are served, copies of any of them still refused.
+#[test]
+fn an_honest_workers_pulls_that_arrive_out_of_order_all_count_and_each_only_once() {
+    use protocol::{BadRequest, Refusal, Reply};
+    let mut h = Harness::new(DispatchSettings::default());
+    h.appear("w");
+    h.generation(1, 8);
+    let (mut second, mut first) = (request("w", None), request("w", None));
+    second.counter = 9;
+    first.counter = 8;
+    let late = first.clone();
+    let a = h.pull(second);
+    let b = h.pull(first);
+    assert!(h.lease_of(a).is_some(), "the pull that overtook");
+    assert!(
+        !matches!(h.reply_of(b), Some(Reply::Refused(_))),
+        "the overtaken pull is not refused: {:?}",
+        h.reply_of(b)
+    );
+    let copy = h.pull(late);
+    assert_eq!(h.reply_of(copy), Some(&Reply::Refused(Refusal::BadRequest(BadRequest::Replayed))));
+    assert_eq!(h.refused("replayed"), 1, "only the copy");
+}
+
 /// Finding: 200 rogue pullers made a run of 0.2 s take 99 s. Now pulls of names without a track
 /// record share one allowance, beyond which they are dropped unanswered before their signature
 /// is checked; a proven worker's pulls are never limited by others'.
