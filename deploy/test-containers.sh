@@ -27,7 +27,8 @@ mkdir -p "$out" && chmod 777 "$out"
 export OUT_DIR="$out"
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 export ROUTER_PUBLISH="127.0.0.1:$port"
-problem="--problem diagnostic --diagnostic-vars 4 --diagnostic-busy-us 20000 --pop 24 --generations 12 --seed 7 --no-plots"
+# Long enough (about 7 s on 2 cores) that the kill and the 6 s cut-off below fall mid-run.
+problem="--problem diagnostic --diagnostic-vars 4 --diagnostic-busy-us 20000 --pop 24 --generations 30 --seed 7 --no-plots"
 small="--problem bnh --pop 16 --generations 10 --seed 8 --no-plots"
 net="secure$$"
 compose() { docker-compose "$@"; }

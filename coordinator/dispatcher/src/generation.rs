@@ -94,6 +94,9 @@ impl Dispatcher {
 
     pub(super) fn finish(&mut self, now: Now, out: &mut Vec<Action>) {
         self.finished_at = Some(now);
+        // The joins and departures not yet summarised, whatever the time since the last summary.
+        self.last_summary = None;
+        self.summarise_workers(now);
         let open: Vec<LeaseId> = self.leases.keys().copied().collect();
         for id in open {
             self.close_lease(id);
