@@ -14,7 +14,7 @@ use worker::session::BusOptions;
 use crate::bus::DispatchSettings;
 use crate::report::pick::Pick;
 use common::road::{PRESETS, RoadProfile};
-use common::simulate::{Scenario, SimSettings};
+use common::simulate::{Integrator, Scenario, SimSettings};
 use common::vehicle::VehicleParams;
 
 /// Command-line flags that override the scenario of a config file (shared by `simulate` and `run`).
@@ -64,7 +64,7 @@ impl ScenarioFlags {
             config.simulation.t_end_s = t;
         }
         if let Some(dt) = self.dt {
-            config.simulation.dt_s = dt;
+            config.simulation.dt_s = Some(dt);
         }
         if let Some(name) = &self.integrator {
             config.simulation.integrator = serde_json::from_value(serde_json::Value::String(name.clone()))
@@ -454,6 +454,37 @@ impl Default for OutputConfig {
     }
 }
 
+/// The `[simulation]` table. A step not given is the law's own ([`SimSettings::default_dt_s`]:
+/// 2 ms for passive and active, 1 ms for semi-active); the integrator is RK4 unless given.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimulationConfig {
+    /// Simulated time, s.
+    pub t_end_s: f64,
+    /// Fixed step, s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt_s: Option<f64>,
+    pub integrator: Integrator,
+}
+
+impl Default for SimulationConfig {
+    fn default() -> Self {
+        let SimSettings { t_end_s, integrator, .. } = SimSettings::default();
+        Self { t_end_s, dt_s: None, integrator }
+    }
+}
+
+impl SimulationConfig {
+    /// What `kind` is simulated with.
+    pub fn settings(&self, kind: SuspensionKind) -> SimSettings {
+        SimSettings {
+            t_end_s: self.t_end_s,
+            dt_s: self.dt_s.unwrap_or(SimSettings::default_dt_s(kind)),
+            integrator: self.integrator,
+        }
+    }
+}
+
 /// Everything a run is described by. Every table is optional; an unknown key is an error.
 /// `coordinator run --print-config` prints the effective one; it is saved next to the results.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -463,7 +494,7 @@ pub struct RunConfig {
     pub optimizer: crate::optimizer::Nsga2Params,
     pub vehicle: VehicleParams,
     pub road: RoadConfig,
-    pub simulation: SimSettings,
+    pub simulation: SimulationConfig,
     pub design_space: DesignSpaceConfig,
     pub objectives: ObjectivesConfig,
     pub robust: RobustConfig,
@@ -519,13 +550,13 @@ impl RunConfig {
         load_road(name, &self.base_dir)
     }
 
-    /// The scenario (car, road, speed, time grid), validated.
-    pub fn scenario(&self) -> Result<Scenario> {
+    /// The scenario of one law (car, road, speed, time grid), validated.
+    pub fn scenario(&self, kind: SuspensionKind) -> Result<Scenario> {
         let scenario = Scenario {
             vehicle: self.vehicle.clone(),
             road: self.road_profile()?,
             speed_mps: self.road.speed_mps,
-            sim: self.simulation.clone(),
+            sim: self.simulation.settings(kind),
         };
         scenario.validate()?;
         Ok(scenario)

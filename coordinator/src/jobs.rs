@@ -35,20 +35,23 @@ pub fn problem_spec(config: &RunConfig, kind: Option<SuspensionKind>, robust: bo
                 .spec(model)?,
         ),
         (ProblemName::Diagnostic, _) => ProblemSpec::Diagnostic(config.diagnostic.clone()),
-        (ProblemName::Suspension, kind) => ProblemSpec::Suspension(Box::new(SuspensionSpec {
-            kind: kind.context("a suspension job names its law")?,
-            scenario: config.scenario()?,
-            design_space: config.design_space.clone(),
-            objectives: config.objectives.objectives.clone(),
-            constraints: config.objectives.constraints.clone(),
-            robust: match (robust, config.robust.aggregate) {
-                (true, Some(aggregate)) => Some(common::problems::Robust {
-                    roads: config.robust.roads.iter().map(|r| config.named_road(r)).collect::<Result<_>>()?,
-                    aggregate,
-                }),
-                _ => None,
-            },
-        })),
+        (ProblemName::Suspension, kind) => {
+            let kind = kind.context("a suspension job names its law")?;
+            ProblemSpec::Suspension(Box::new(SuspensionSpec {
+                kind,
+                scenario: config.scenario(kind)?,
+                design_space: config.design_space.clone(),
+                objectives: config.objectives.objectives.clone(),
+                constraints: config.objectives.constraints.clone(),
+                robust: match (robust, config.robust.aggregate) {
+                    (true, Some(aggregate)) => Some(common::problems::Robust {
+                        roads: config.robust.roads.iter().map(|r| config.named_road(r)).collect::<Result<_>>()?,
+                        aggregate,
+                    }),
+                    _ => None,
+                },
+            }))
+        }
     })
 }
 

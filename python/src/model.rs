@@ -95,7 +95,7 @@ pub fn simulate<'py>(
         let space = DesignSpace::new(kind, &config.design_space).map_err(value_error)?;
         let x = design_vector(&space, &design).map_err(value_error)?;
         let design = space.decode(&x);
-        let scenario = config.scenario().map_err(bad_input)?;
+        let scenario = config.scenario(kind).map_err(bad_input)?;
         check_integrator(kind, scenario.sim.integrator).map_err(value_error)?;
         let prepared = SCENARIOS.get_or_build(&scenario, |s| s.prepare().map(Arc::new)).map_err(value_error)?;
         let (response, traced) = py.detach(|| simulate_traced(&prepared, kind, &design, &[0.0; N_STATE]));

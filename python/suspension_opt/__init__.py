@@ -71,14 +71,15 @@ def design_space(kind: str, layout: str = "symmetric") -> List[Tuple[str, float,
 
 
 def simulate(kind: str, design: Mapping[str, float], *, road: str = "R1", speed_mps: float = 20.0,
-             t_end_s: float = 5.0, dt_s: float = 1e-3, integrator: str = "rk4",
+             t_end_s: float = 5.0, dt_s: Optional[float] = None, integrator: str = "rk4",
              vehicle: Optional[Mapping[str, float]] = None, layout: str = "symmetric",
              trace: bool = False) -> Simulation:
     """Simulates one design from rest, as `coordinator simulate` does.
 
     `design` maps every variable of `design_space(kind, layout)` to its value; `road` is a preset
     (`R1`..`R7`), `iso8608:C:SEED` (classes A-H) or a road TOML file; `vehicle` overrides Table 1
-    (`{"i_sx": 450.0}`). With `trace=True` the result carries the time histories."""
+    (`{"i_sx": 450.0}`). `dt_s=None` is the law's own step, as on the CLI: 2 ms for passive and
+    active, 1 ms for semi-active. With `trace=True` the result carries the time histories."""
     if not isinstance(design, Mapping):
         raise ValueError(f"design must be a dict of variable names to values, got {type(design).__name__}")
     pairs = [(str(k), _number(f"design[{k!r}]", v)) for k, v in design.items()]
@@ -93,7 +94,8 @@ def simulate(kind: str, design: Mapping[str, float], *, road: str = "R1", speed_
 
 
 def evaluate(kind: str, X, *, road: str = "R1", speed_mps: float = 20.0, t_end_s: float = 5.0,
-             dt_s: float = 1e-3, integrator: str = "rk4", vehicle: Optional[Mapping[str, float]] = None,
+             dt_s: Optional[float] = None, integrator: str = "rk4",
+             vehicle: Optional[Mapping[str, float]] = None,
              layout: str = "symmetric", threads: Optional[int] = None) -> Tuple[np.ndarray, np.ndarray]:
     """Scores the rows of `X` (n x n_var, float64, the columns of `design_space`) as the optimizer
     does: returns `F` (n x 2: max_seat_acc, max_roll) and `G` (n x 2: tyre_deflection,

@@ -185,7 +185,13 @@ fn thirty_two_workers_with_churn_give_the_direct_front_in_bounded_memory_and_a_q
     assert!(lines.len() < 16, "{} log lines for 40 workers:\n{stderr}", lines.len());
     assert_eq!(job_fronts(&out), direct_job_fronts(&args, &dir.join("direct")));
     let transport = &front_json(&out)["transport"];
-    assert!(transport["requeued_lost_worker"].as_u64().unwrap_or(0) > 0, "a kill landed mid-run: {transport}");
+    // The killed worker held its first lease: it is re-queued when the departure is confirmed,
+    // unless copies to proven workers (of what unproven workers hold) recorded it first.
+    let retaken = ["requeued_lost_worker", "copied_from_unproven"]
+        .iter()
+        .map(|k| transport[k].as_u64().unwrap_or(0))
+        .sum::<u64>();
+    assert!(retaken > 0, "a kill landed mid-run and its lease was retaken: {transport}");
     assert_eq!(transport["poisoned"].as_u64(), Some(0), "workers killed together fail no candidate: {transport}");
     assert_eq!(transport["results"].as_u64(), Some(200 * 40), "{transport}");
     eprintln!("coordinator peak RSS {} kB, {} log lines, transport {transport}", peak_kb, lines.len());

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::design::SuspensionKind;
 use crate::road::{RoadError, RoadProfile};
 use crate::vehicle::{N_CORNERS, VehicleError, VehicleParams};
 
@@ -31,8 +32,29 @@ pub struct SimSettings {
 }
 
 impl Default for SimSettings {
+    /// RK4 at 1 ms for 5 s, fit for every law; a study takes its law's own [`SimSettings::default_for`].
     fn default() -> Self {
         Self { t_end_s: 5.0, dt_s: 1e-3, integrator: Integrator::Rk4 }
+    }
+}
+
+impl SimSettings {
+    /// The step a law runs at unless told otherwise, chosen by accuracy per cost (README,
+    /// "Accuracy of the peaks"): 2 ms for the linear laws, whose peaks from the dense output are
+    /// then nearer the fine solution (0.18 % worst) than the grid samples at 1 ms were (0.23 %), at
+    /// half the CPU time; 1 ms for the semi-active law, whose switching damper does not converge
+    /// like that.
+    pub fn default_dt_s(kind: SuspensionKind) -> f64 {
+        match kind {
+            SuspensionKind::Passive | SuspensionKind::Active => 2e-3,
+            SuspensionKind::SemiActive => 1e-3,
+        }
+    }
+
+    /// What a law is simulated with when nothing else is given: RK4 (as fast as the exact path
+    /// at 1 ms and faster at 2 ms, with the same peaks there) at the law's step.
+    pub fn default_for(kind: SuspensionKind) -> Self {
+        Self { dt_s: Self::default_dt_s(kind), ..Self::default() }
     }
 }
 

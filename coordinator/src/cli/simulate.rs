@@ -37,7 +37,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     let space = DesignSpace::new(kind, &config.design_space)?;
     let x = space.parse_assignments(&args.design)?;
     let design = space.decode(&x);
-    let scenario = config.scenario()?;
+    let scenario = config.scenario(kind)?;
     check_integrator(kind, scenario.sim.integrator)?;
     let prepared = scenario.prepare()?;
     let (response, trace) = simulate_traced(&prepared, kind, &design, &[0.0; N_STATE]);

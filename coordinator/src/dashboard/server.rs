@@ -424,6 +424,7 @@ mod tests {
         let mut problem = crate::jobs::problem_spec(&config, Some(SuspensionKind::Passive), false).unwrap();
         let ProblemSpec::Suspension(spec) = &mut problem else { unreachable!() };
         spec.scenario.sim.t_end_s = t_end_s;
+        spec.scenario.sim.dt_s = 1e-3;
         let bounds = problem.build().unwrap().bounds();
         let meta = RunMeta { run: run.id.clone(), problem_digest: protocol::problem_digest(&problem), problem };
         let meta = protocol::encode(&protocol::meta_message(&run.identity, &meta));

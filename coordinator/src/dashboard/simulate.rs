@@ -187,11 +187,13 @@ mod tests {
     #[test]
     fn a_costly_scenario_is_refused_before_it_runs() {
         let config = crate::config::RunConfig::default();
-        let ProblemSpec::Suspension(paper) =
+        let ProblemSpec::Suspension(mut paper) =
             crate::jobs::problem_spec(&config, Some(SuspensionKind::Passive), false).unwrap()
         else {
             unreachable!()
         };
+        // At 1 ms (the figures below are steps at that step).
+        paper.scenario.sim.dt_s = 1e-3;
         assert!(check_cost(&paper).is_ok(), "the paper's scenario");
         // Within the protocol's budget (so a worker would build it), but not a page's.
         let mut long = paper.clone();

@@ -93,18 +93,14 @@ pub(super) fn describe_road(road: &RoadProfile) -> String {
 }
 
 /// The report's first paragraphs: the search, the scenario as configured (road, speed, time
-/// grid, integrator), and what the road is.
+/// grid and integrator of each law), and what the road is.
 fn setup(config: &RunConfig) -> String {
     let o = &config.optimizer;
     let mut r = String::new();
-    let integrator = match config.simulation.integrator {
-        Integrator::Rk4 => "RK4",
-        Integrator::Exact => "exact (first-order hold)",
-    };
     let _ = writeln!(
         r,
-        "NSGA-II, population {}, {} generations ({} evaluations per suspension), seed {}; road `{}` at {} m/s, {} s at dt = {} s \
-         with the {integrator} integrator. The full configuration is in `config.toml`.\n",
+        "NSGA-II, population {}, {} generations ({} evaluations per suspension), seed {}; road `{}` at {} m/s for {} s; {}. \
+         The full configuration is in `config.toml`.\n",
         o.pop_size,
         o.generations,
         o.pop_size * o.generations,
@@ -112,10 +108,34 @@ fn setup(config: &RunConfig) -> String {
         config.road.name,
         config.road.speed_mps,
         config.simulation.t_end_s,
-        config.simulation.dt_s
+        time_grids(config)
     );
     let _ = writeln!(r, "{}\n", road_paragraph(&config.road.name, config.road_profile().ok().as_ref()));
     r
+}
+
+/// Each law's step and integrator, laws with the same ones named together: "passive and active
+/// at dt = 0.002 s with RK4, semi-active at dt = 0.001 s with RK4".
+fn time_grids(config: &RunConfig) -> String {
+    let mut groups: Vec<(Vec<&str>, f64, Integrator)> = Vec::new();
+    for kind in config.problem.suspension.kinds() {
+        let sim = config.simulation.settings(kind);
+        match groups.iter_mut().find(|(_, dt, i)| *dt == sim.dt_s && *i == sim.integrator) {
+            Some((names, ..)) => names.push(kind.name()),
+            None => groups.push((vec![kind.name()], sim.dt_s, sim.integrator)),
+        }
+    }
+    let clauses: Vec<String> = groups
+        .iter()
+        .map(|(names, dt, integrator)| {
+            let integrator = match integrator {
+                Integrator::Rk4 => "RK4",
+                Integrator::Exact => "the exact integrator (the road quadratic over each step)",
+            };
+            format!("{} at dt = {dt} s with {integrator}", names.join(" and "))
+        })
+        .collect();
+    clauses.join(", ")
 }
 
 pub(super) fn suspension_report(config: &RunConfig, chosen: &[Chosen]) -> String {
@@ -294,17 +314,28 @@ mod tests {
     fn the_report_names_the_road_and_integrator_configured() {
         let mut config = RunConfig::default();
         let text = setup(&config);
-        assert!(text.contains("road `R1` at 20 m/s, 5 s at dt = 0.001 s with the RK4 integrator"), "{text}");
+        assert!(
+            text.contains(
+                "road `R1` at 20 m/s for 5 s; passive and active at dt = 0.002 s with RK4, semi-active at dt = 0.001 s \
+                 with RK4."
+            ),
+            "{text}"
+        );
         assert!(
             text.contains("documented reconstruction (R1: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m")
         );
 
         config.road.name = "R4".into();
+        config.problem.suspension = crate::config::SuspensionChoice::One(SuspensionKind::Active);
         config.simulation.integrator = Integrator::Exact;
-        config.simulation.dt_s = 5e-4;
+        config.simulation.dt_s = Some(5e-4);
         let text = setup(&config);
         assert!(
-            text.contains("road `R4` at 20 m/s, 5 s at dt = 0.0005 s with the exact (first-order hold) integrator")
+            text.contains(
+                "road `R4` at 20 m/s for 5 s; active at dt = 0.0005 s with the exact integrator (the road quadratic over \
+                 each step)."
+            ),
+            "{text}"
         );
         assert!(text.contains("road `R4`: a 0.1 m x 5 m (1 - cos) bump under the left wheels at 10 m;"), "{text}");
         assert!(!text.contains("R1:") && !text.contains("right wheels"), "no word of R1's bumps: {text}");

@@ -80,7 +80,7 @@ pub fn write_report(config: &RunConfig, jobs: &[Job]) -> Result<()> {
         let Some(i) = pick::pick(&objectives, config.output.pick) else { continue };
         let design = &designs[i];
         let space = DesignSpace::new(kind, &config.design_space)?;
-        let prepared = config.scenario()?.prepare()?;
+        let prepared = config.scenario(kind)?.prepare()?;
         let (response, trace) = simulate_traced(&prepared, kind, &space.decode(&design.x), &[0.0; N_STATE]);
         write_trace(&job.out_dir.join("response.csv"), &trace)?;
         let variables: Vec<(String, f64)> = document.variables.iter().cloned().zip(design.x.iter().copied()).collect();
