@@ -327,3 +327,71 @@ fn the_shipped_router_configurations_grant_the_same_roles_and_the_protocols_mess
         );
     }
 }
+
+/// Your own model behind the secured bus: a worker with worker credentials and the model serves
+/// an external problem to the end (the direct front, bit for bit); a worker process holding only
+/// observer credentials, with the same model, never gets a lease (the router drops its pulls and
+/// its token), so the run's only worker is the one with the role.
+#[test]
+fn user_password_roles_let_a_worker_serve_an_external_problem_and_not_an_observer() {
+    let dir = scratch("roles-external");
+    let secrets = make_secrets(&dir);
+    let role = |r: &str| secrets.join(format!("{r}-usrpwd.json5"));
+    let endpoint = endpoint(free_port());
+    let _router = zenohd(&endpoint, Some(&secrets.join("local/router-usrpwd.json5")), &dir, "zenohd");
+    // A deterministic program: a two-objective quadratic with one constraint, by name.
+    let program = dir.join("model.py");
+    std::fs::write(
+        &program,
+        "import json\nv = json.load(open('params.json'))['variables']\n\
+         json.dump({'objectives': {'f1': v['a'] ** 2 + v['b'] ** 2, 'f2': (v['a'] - 1) ** 2 + v['b'] ** 2},\n\
+         'constraints': {'g1': v['a'] + v['b'] - 1.5}}, open('results.json', 'w'))\n",
+    )
+    .unwrap();
+    let model = format!("quad=python3 {}", program.display());
+    let problem = [
+        "--problem",
+        "external:quad",
+        "--variables",
+        "a=0:1,b=-1:1",
+        "--objectives",
+        "f1,f2",
+        "--constraints",
+        "g1",
+        "--pop",
+        "8",
+        "--generations",
+        "3",
+        "--seed",
+        "5",
+        "--no-plots",
+    ];
+    let serve = |credentials: &str, name: &str| {
+        let config = role(credentials);
+        Proc::spawn(
+            "worker",
+            &["--connect", &endpoint, "--zenoh-config", config.to_str().unwrap(), "--model", &model, "--once"],
+            &dir,
+            name,
+        )
+    };
+    let out = dir.join("bus");
+    let coordinator_config = role("coordinator");
+    let mut args = vec!["run", "--connect", &endpoint, "--zenoh-config", coordinator_config.to_str().unwrap()];
+    args.extend(["--out", out.to_str().unwrap()]);
+    args.extend(problem);
+    let mut coordinator = Proc::spawn("coordinator", &args, &dir, "coordinator");
+    let observer = serve("observer", "observer-worker");
+    // The observer's worker alone for a while: the run gets nothing from it.
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(coordinator.is_running(), "the run ended on an observer's work: {}", coordinator.log_text());
+    let mut worker = serve("worker", "worker");
+    assert_eq!(coordinator.wait(LONG), Some(0), "{}", coordinator.log_text());
+    assert_eq!(worker.wait(LONG), Some(0), "{}", worker.log_text());
+    let mut direct = problem.to_vec();
+    direct.extend(["--model", &model]);
+    assert_eq!(front_csv(&out), direct_front(&direct, &dir.join("direct")));
+    let transport = &front_json(&out)["transport"];
+    assert_eq!(transport["workers_seen"].as_u64(), Some(1), "only the worker with the role joined: {transport}");
+    assert!(!observer.log_text().contains("first lease"), "the observer got a lease: {}", observer.log_text());
+}
