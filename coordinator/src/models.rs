@@ -69,6 +69,18 @@ fn source(config: &RunConfig) -> Result<Arc<dyn ModelSource>> {
 /// Builds a job's problem: an external one with its model here (`--direct`, in-process), or by
 /// its interface alone when workers evaluate it.
 pub fn build(config: &RunConfig, spec: &ProblemSpec) -> Result<Box<dyn Problem>> {
+    build_from(config, spec, None)
+}
+
+/// As [`build`], with the models of `models` instead of `--model`'s when given.
+pub fn build_from(
+    config: &RunConfig,
+    spec: &ProblemSpec,
+    models: Option<&dyn ModelSource>,
+) -> Result<Box<dyn Problem>> {
+    if let Some(models) = models {
+        return Ok(spec.build_with(models)?);
+    }
     let problem = spec.build_with(source(config)?.as_ref());
     match (problem, spec) {
         (Err(e), ProblemSpec::External(_)) if config.transport.models.models.is_empty() => Err(anyhow::anyhow!(

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use common::problems::Problem;
+use common::problems::external::ModelSource;
 
 use crate::bus::ProblemShape;
 use crate::checkpoint::{self, Checkpoint};
@@ -55,6 +56,17 @@ pub type GenerationObserver<'a> = &'a dyn Fn(&str, &HistoryRow);
 /// Runs (or resumes) a study and writes everything into the output directory, stopping after the
 /// generation under way once `hooks.stop` is set.
 pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHooks) -> Result<StudyEnd> {
+    run_study_with(config, resume, hooks, None)
+}
+
+/// As [`run_study`], with the models of external problems taken from `models` (a Python function,
+/// say) instead of `--model`, when given.
+pub fn run_study_with(
+    config: &RunConfig,
+    resume: Option<Checkpoint>,
+    hooks: &StudyHooks,
+    models: Option<&dyn ModelSource>,
+) -> Result<StudyEnd> {
     let (stop, quiet) = (hooks.stop, hooks.quiet);
     let jobs = jobs(config)?;
     let out = &config.output.dir;
@@ -69,7 +81,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHo
     // Names this study's runs for live viewers, who show its kinds together (it steers nothing).
     let study = new_study_id();
     for (j, job) in jobs.iter().enumerate().skip(first_job) {
-        let problem: Arc<dyn Problem> = Arc::from(crate::models::build(config, &job.spec)?);
+        let problem: Arc<dyn Problem> = Arc::from(crate::models::build_from(config, &job.spec, models)?);
         let state = match resumed.take() {
             Some(s) => s,
             None => RunState::new(problem.as_ref(), config.optimizer.clone())?,
@@ -159,7 +171,7 @@ pub fn run_study(config: &RunConfig, resume: Option<Checkpoint>, hooks: &StudyHo
         if let Some(dir) = &config.output.checkpoint
             && let Some(next) = jobs.get(j + 1)
         {
-            let next_problem = crate::models::build(config, &next.spec)?;
+            let next_problem = crate::models::build_from(config, &next.spec, models)?;
             checkpoint::save(dir, config, j + 1, &RunState::new(next_problem.as_ref(), config.optimizer.clone())?)?;
         }
     }
