@@ -5,6 +5,9 @@
 //! - [`model`]: `simulate` (as `coordinator simulate`), `design_space`, `describe`, `evaluate`
 //!   (a batch as the optimizer scores it, on every thread, with the GIL released).
 //! - [`study`]: the study of `coordinator run`, on its own thread; progress and Ctrl-C.
+//! - [`pymodel`]: a Python function as the model of an external problem (`Problem`, `serve`).
+//! - [`serve`]: a Python function served over the bus by the worker's own loop.
+//! - [`interrupt`]: waiting for our threads with the GIL released, answering Ctrl-C.
 //! - [`scenario`]: the scenario keywords laid over a configuration by the CLI's flags.
 //! - [`chunks`]: how a long `evaluate` is cut so that Ctrl-C is answered.
 //! - [`cache`]: the last few problems and prepared scenarios.
@@ -13,8 +16,11 @@
 mod cache;
 mod chunks;
 mod errors;
+mod interrupt;
 mod model;
+mod pymodel;
 mod scenario;
+mod serve;
 mod study;
 
 use std::collections::BTreeMap;
@@ -23,6 +29,7 @@ use std::path::PathBuf;
 use pyo3::prelude::*;
 
 use errors::{bad_input, no_panic};
+use pymodel::NativeModel;
 use scenario::ScenarioArgs;
 use study::{BaseConfig, OptimizeArgs};
 
@@ -32,7 +39,7 @@ use study::{BaseConfig, OptimizeArgs};
 #[pyo3(signature = (
     out, *, problem, kind, pop, generations, seed, config_path, config_json, mode, connect,
     zenoh_config, pipeline, threads, plots, road, speed_mps, t_end_s, dt_s, integrator, vehicle,
-    layout, on_event
+    layout, on_event, model=None
 ))]
 #[allow(clippy::too_many_arguments)]
 fn optimize(
@@ -59,6 +66,7 @@ fn optimize(
     vehicle: Option<BTreeMap<String, f64>>,
     layout: Option<String>,
     on_event: Option<Bound<'_, PyAny>>,
+    model: Option<PyRef<'_, NativeModel>>,
 ) -> PyResult<bool> {
     no_panic("optimize", || {
         let base = match (config_path, config_json) {
@@ -82,9 +90,28 @@ fn optimize(
             out,
             plots,
             scenario: ScenarioArgs { road, speed_mps, t_end_s, dt_s, integrator, vehicle, layout },
+            model: model.map(|m| m.0.clone()),
         };
         study::run(py, &args, on_event)
     })
+}
+
+/// Serves `model` on the bus until Ctrl-C (then raises `KeyboardInterrupt`) or, with `once`, until
+/// the run it served ends.
+#[pyfunction(name = "serve")]
+#[pyo3(signature = (model, *, connect, zenoh_config, threads, once, run, name))]
+#[allow(clippy::too_many_arguments)]
+fn serve_model(
+    py: Python<'_>,
+    model: PyRef<'_, NativeModel>,
+    connect: Vec<String>,
+    zenoh_config: Option<PathBuf>,
+    threads: Option<usize>,
+    once: bool,
+    run: Option<String>,
+    name: Option<String>,
+) -> PyResult<()> {
+    no_panic("serve", || serve::serve(py, &model, serve::ServeArgs { connect, zenoh_config, threads, once, run, name }))
 }
 
 /// Raises a Rust panic inside the module: the test that a panic reaches Python as an exception.
@@ -101,6 +128,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(model::_time_kernel, m)?)?;
     m.add_function(wrap_pyfunction!(optimize, m)?)?;
+    m.add_function(wrap_pyfunction!(serve_model, m)?)?;
+    m.add_class::<NativeModel>()?;
     m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
     // The binaries' rule: SUSPENSION_SIMD forces a kernel variant; one the CPU lacks is refused.
     let variant =

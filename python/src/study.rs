@@ -4,20 +4,23 @@
 //! stopped), a second raises `KeyboardInterrupt` at once.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::sync::mpsc::{self, Receiver};
 
 use anyhow::{Context, Result, bail};
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 
+use common::problems::external::ModelSource;
+use coordinator::config::ExternalConfig;
 use coordinator::config::{ProblemName, RunConfig, SuspensionChoice};
 use coordinator::run::HistoryRow;
-use coordinator::study::{StudyEnd, StudyHooks, run_study};
+use coordinator::study::{StudyEnd, StudyHooks, run_study_with};
 
 use crate::errors::{bad_input, failure, panic_message};
+use crate::interrupt::{self, Step};
+use crate::pymodel::PyModel;
 use crate::scenario::ScenarioArgs;
 
 /// The base configuration: a TOML file, a table given as JSON (from a Python dict), or the defaults.
@@ -67,6 +70,9 @@ pub struct OptimizeArgs {
     pub out: PathBuf,
     pub plots: Option<bool>,
     pub scenario: ScenarioArgs,
+    /// A Python function as the problem's model (`Problem`): the problem is `external:NAME` with
+    /// its interface, evaluated in this process.
+    pub model: Option<Arc<PyModel>>,
 }
 
 /// The effective configuration, refused (naming the setting) before anything runs or is written,
@@ -84,6 +90,18 @@ pub fn effective_config(args: &OptimizeArgs) -> Result<RunConfig> {
     if let Some(kind) = &args.kind {
         c.problem.suspension = kind.parse::<SuspensionChoice>()?;
     }
+    if let Some(model) = &args.model {
+        anyhow::ensure!(
+            args.problem.is_none() && args.kind.is_none(),
+            "a Problem is the whole problem: give no kind (nor another problem) with it"
+        );
+        c.problem.name = ProblemName::External(model.name().to_string());
+        c.problem.external = Some(ExternalConfig {
+            variables: model.bounded_variables()?,
+            objectives: model.interface_names().objectives.clone(),
+            constraints: model.interface_names().constraints.clone(),
+        });
+    }
     let o = &mut c.optimizer;
     o.pop_size = args.pop.unwrap_or(o.pop_size);
     o.generations = args.generations.unwrap_or(o.generations);
@@ -94,6 +112,10 @@ pub fn effective_config(args: &OptimizeArgs) -> Result<RunConfig> {
         t.bus.zenoh_config = args.zenoh_config.clone();
     }
     let mode = args.mode.unwrap_or(if args.connect.is_empty() { Mode::Direct } else { Mode::Bus });
+    anyhow::ensure!(
+        args.model.is_none() || mode == Mode::Direct,
+        "a Problem's function is evaluated in this process (mode direct, not {mode:?}); for workers on a bus, serve it there (suspension_opt.serve or python -m suspension_opt.worker) and run the coordinator with connect="
+    );
     match mode {
         Mode::Direct | Mode::InProcess => {
             if !args.connect.is_empty() {
@@ -111,7 +133,8 @@ pub fn effective_config(args: &OptimizeArgs) -> Result<RunConfig> {
             anyhow::ensure!(!t.bus.connect.is_empty(), "the bus mode needs a router: give connect=\"tcp/HOST:7447\"");
         }
     }
-    t.threads = args.threads.or(t.threads);
+    // A Python function holds the GIL: one thread unless asked (for one that releases it).
+    t.threads = args.threads.or(if args.model.is_some() { Some(1) } else { t.threads });
     c.output.dir = std::path::absolute(&args.out)?;
     c.output.plots = args.plots.unwrap_or(c.output.plots);
     c.output.checkpoint = None;
@@ -131,8 +154,8 @@ enum Event {
     Done(Result<StudyEnd>),
 }
 
-/// Starts the study on its own thread.
-fn start(config: RunConfig, stop: Arc<AtomicBool>) -> Receiver<Event> {
+/// Starts the study on its own thread, external problems' models taken from `models` when given.
+fn start(config: RunConfig, stop: Arc<AtomicBool>, models: Option<Arc<dyn ModelSource>>) -> Receiver<Event> {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let progress = tx.clone();
@@ -140,15 +163,14 @@ fn start(config: RunConfig, stop: Arc<AtomicBool>) -> Receiver<Event> {
             let _ = progress.send(Event::Generation { label: label.to_string(), row: row.clone() });
         };
         let hooks = StudyHooks { stop: &stop, quiet: true, tap: None, observer: Some(&observe) };
-        let end = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_study(&config, None, &hooks)))
-            .unwrap_or_else(|payload| Err(anyhow::anyhow!("internal error: {}", panic_message(&*payload))));
+        let end = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            run_study_with(&config, None, &hooks, models.as_deref())
+        }))
+        .unwrap_or_else(|payload| Err(anyhow::anyhow!("internal error: {}", panic_message(&*payload))));
         let _ = tx.send(Event::Done(end));
     });
     rx
 }
-
-/// How often the waiting thread looks at Python's signals: Ctrl-C is answered within this.
-const POLL: Duration = Duration::from_millis(100);
 
 /// Runs the study; `on_event(name, payload)` hears `("generation", dict)` after every generation and
 /// `("stopping", None)` on the first Ctrl-C. Returns whether the study was stopped early.
@@ -156,54 +178,48 @@ pub fn run(py: Python<'_>, args: &OptimizeArgs, on_event: Option<Bound<'_, PyAny
     let config = effective_config(args).map_err(bad_input)?;
     let generations = config.optimizer.generations;
     let stop = Arc::new(AtomicBool::new(false));
-    // In a mutex: the receiver is not Sync, and the wait runs on this thread with the GIL released.
-    let events = Mutex::new(start(config, stop.clone()));
-    let mut callback_error: Option<PyErr> = None;
-    let mut interrupted = false;
-    // A KeyboardInterrupt raised inside the callback (Python checks signals as it runs it).
-    let mut signal: Option<PyErr> = None;
-    let end = loop {
-        match py.detach(|| events.lock().unwrap_or_else(|p| p.into_inner()).recv_timeout(POLL)) {
-            Ok(Event::Generation { label, row }) => {
-                if let (Some(callback), None) = (&on_event, &callback_error) {
-                    let payload = pyo3::types::PyDict::new(py);
-                    payload.set_item("label", label)?;
-                    payload.set_item("generation", row.generation)?;
-                    payload.set_item("generations", generations)?;
-                    payload.set_item("evaluations", row.evaluations)?;
-                    payload.set_item("hypervolume", row.hypervolume)?;
-                    payload.set_item("n_feasible", row.n_feasible)?;
-                    payload.set_item("elapsed_s", row.elapsed_s)?;
-                    if let Err(e) = callback.call1(("generation", payload)) {
-                        if e.is_instance_of::<PyKeyboardInterrupt>(py) {
-                            // Ctrl-C seen by Python while it ran the callback: handled below.
-                            signal = Some(e);
-                        } else {
-                            // The study ends after this generation; the error is raised then.
-                            stop.store(true, Ordering::SeqCst);
-                            callback_error = Some(e);
-                        }
-                    }
-                }
-            }
-            Ok(Event::Done(end)) => break end,
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => {
-                break Err(anyhow::anyhow!("the study's thread ended without a word"));
-            }
-        }
-        if let Some(e) = signal.take().or_else(|| py.check_signals().err()) {
-            if !e.is_instance_of::<PyKeyboardInterrupt>(py) || interrupted {
-                // A second Ctrl-C: the study's thread stops after its generation, unwaited for.
-                return Err(e);
-            }
-            interrupted = true;
-            stop.store(true, Ordering::SeqCst);
-            if let Some(callback) = &on_event {
-                callback.call1(("stopping", py.None()))?;
-            }
-        }
+    let models = match &args.model {
+        Some(m) => Some(Arc::new(m.registry().map_err(crate::errors::value_error)?) as Arc<dyn ModelSource>),
+        None => None,
     };
+    let events = start(config, stop.clone(), models);
+    let mut callback_error: Option<PyErr> = None;
+    let handle = |event: Event| -> PyResult<Step<Result<StudyEnd>>> {
+        let (label, row) = match event {
+            Event::Done(end) => return Ok(Step::Done(end)),
+            Event::Generation { label, row } => (label, row),
+        };
+        if let (Some(callback), None) = (&on_event, &callback_error) {
+            let payload = pyo3::types::PyDict::new(py);
+            payload.set_item("label", label)?;
+            payload.set_item("generation", row.generation)?;
+            payload.set_item("generations", generations)?;
+            payload.set_item("evaluations", row.evaluations)?;
+            payload.set_item("hypervolume", row.hypervolume)?;
+            payload.set_item("n_feasible", row.n_feasible)?;
+            payload.set_item("elapsed_s", row.elapsed_s)?;
+            match callback.call1(("generation", payload)) {
+                // Ctrl-C seen by Python while it ran the callback: the wait handles it.
+                Err(e) if e.is_instance_of::<PyKeyboardInterrupt>(py) => return Err(e),
+                Err(e) => {
+                    // The study ends after this generation; the error is raised then.
+                    stop.store(true, Ordering::SeqCst);
+                    callback_error = Some(e);
+                }
+                Ok(_) => {}
+            }
+        }
+        Ok(Step::Wait)
+    };
+    let on_stop = || -> PyResult<()> {
+        stop.store(true, Ordering::SeqCst);
+        if let Some(callback) = &on_event {
+            callback.call1(("stopping", py.None()))?;
+        }
+        Ok(())
+    };
+    // A second Ctrl-C raises at once: the study's thread stops after its generation, unwaited for.
+    let (end, _) = interrupt::wait(py, "the study", events, handle, on_stop)?;
     if let Some(e) = callback_error {
         return Err(e);
     }
