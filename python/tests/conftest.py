@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,37 @@ def zenohd() -> Path:
     done = subprocess.run(["bash", str(REPO / "deploy/zenoh/install-zenohd.sh")], capture_output=True, text=True,
                           check=True)
     return Path(done.stdout.strip())
+
+
+def installed_zenohd():
+    """zenohd from $ZENOHD, or where deploy/zenoh/install-zenohd.sh installed it; None if neither
+    (the script is only asked, never made to build it: ZENOHD_INSTALL=no)."""
+    if os.environ.get("ZENOHD"):
+        return Path(os.environ["ZENOHD"])
+    done = subprocess.run(["bash", str(REPO / "deploy/zenoh/install-zenohd.sh")], capture_output=True, text=True,
+                          env={**os.environ, "ZENOHD_INSTALL": "no"})
+    return Path(done.stdout.strip()) if done.returncode == 0 else None
+
+
+@contextmanager
+def router(bin_dir: Path, log):
+    """A router on a free loopback port for the duration: zenohd where installed, else the built-in
+    one (`coordinator router`), as the Rust router tests do. Yields its endpoint."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    zenohd = installed_zenohd()
+    if zenohd is not None:
+        command = [str(zenohd), "--no-multicast-scouting", "--cfg", f'listen/endpoints:["{endpoint}"]', "--cfg",
+                   "plugins_loading/enabled:false"]
+    else:
+        command = [str(bin_dir / "coordinator"), "router", "--listen", endpoint]
+    process = subprocess.Popen(command, stdout=log, stderr=log)
+    try:
+        wait_for_port(port, process, command[0])
+        yield endpoint
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
 
 
 def free_port() -> int:
