@@ -29,7 +29,8 @@ def simulate(k, c):
         k4 = f(t + DT, *(s + DT * d for s, d in zip((zs, vs, zu, vu), k3)))
         zs, vs, zu, vu = (s + DT / 6 * (a + 2 * b + 2 * e + g)
                           for s, a, b, e, g in zip((zs, vs, zu, vu), k1, k2, k3, k4))
-        acc2 += f(t + DT, zs, vs, zu, vu)[1] ** 2
+        acc = f(t + DT, zs, vs, zu, vu)[1]   # a product, not ** 2: pow(x, 2) is not always x * x
+        acc2 += acc * acc
         travel, tyre = max(travel, abs(zs - zu)), max(tyre, abs(zu - road(t + DT)))
     return {"objectives": {"comfort": math.sqrt(acc2 / steps), "travel": travel},
             "constraints": {"grip": tyre - 0.015}}
