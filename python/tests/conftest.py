@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import time
@@ -14,6 +15,12 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+
+# A shell that starts the suite in the background (`python/ci.sh &`) has it ignore SIGINT, and
+# Python then installs no KeyboardInterrupt handler, in this process or in the workers it starts:
+# the Ctrl-C tests need both to take SIGINT as a user's Ctrl-C.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _binaries() -> Path:

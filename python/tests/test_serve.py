@@ -26,6 +26,8 @@ MODULE = HERE / "models" / "toy_model.py"
 VARIABLES = [("a", 0.0, 1.0), ("b", -2.0, 2.0)]
 FLAGS = ["--variables", "a=0:1,b=-2:2", "--objectives", "f1,f2", "--constraints", "g1"]
 RUN = dict(pop=16, generations=8, seed=3)
+# Where each worker must take part: 50 ms per design, a run of seconds whichever worker is first.
+SLOW = {"TOY_SLEEP_S": "0.05"}
 RUN_FLAGS = ["--pop", RUN["pop"], "--generations", RUN["generations"], "--seed", RUN["seed"]]
 
 
@@ -77,7 +79,7 @@ def test_the_front_is_written_with_the_problems_names_and_a_report(tmp_path):
 # (b) on the bus
 
 def python_worker(endpoint, log, *extra, target=f"{MODULE}:toy", variables="a,b", calls=None):
-    env = {**os.environ, "TOY_CALLS": str(calls)} if calls else None
+    env = {**os.environ, **SLOW, "TOY_CALLS": str(calls)} if calls else None
     return subprocess.Popen([sys.executable, "-m", "suspension_opt.worker", target, "--variables", variables,
                              "--objectives", "f1,f2", "--constraints", "g1", "--connect", endpoint, "--name", "toy",
                              *extra], stdout=log, stderr=log, cwd=HERE, env=env)
@@ -103,7 +105,10 @@ def test_a_python_worker_and_a_program_worker_on_the_bus_give_the_direct_front(c
                                          target=f"{MODULE}:toy_one", calls=calls["one"]))
             workers.append(subprocess.Popen([str(bin_dir / "worker"), "--connect", endpoint, "--threads", "1",
                                              "--name", "program", "--model", f"toy=python3 {PROGRAM}"],
-                                            stdout=log, stderr=log, env={**os.environ, "TOY_CALLS": str(calls["program"])}))
+                                            stdout=log, stderr=log,
+                                            env={**os.environ, **SLOW, "TOY_CALLS": str(calls["program"])}))
+            # Every worker up before the run starts (a Python worker imports numpy first).
+            time.sleep(2)
             coordinator("run", "--connect", endpoint, "--wait-for-router-s", 30, "--problem", "external:toy", *FLAGS,
                         *RUN_FLAGS, "--out", tmp_path / "bus", "--quiet", "--no-plots")
             same_front(tmp_path / "bus", cli_direct)

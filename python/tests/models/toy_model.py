@@ -9,7 +9,9 @@ NAMES = dict(objectives=["f1", "f2"], constraints=["g1"])
 
 
 def _record(n):
-    """With TOY_CALLS set, one line per call (the designs' count) in that file: who served."""
+    """With TOY_CALLS set, one line per call (the designs' count) in that file: who served; with
+    TOY_SLEEP_S, that long per design (a run long enough for every worker to take part)."""
+    time.sleep(float(os.environ.get("TOY_SLEEP_S", "0")) * n)
     if os.environ.get("TOY_CALLS"):
         with open(os.environ["TOY_CALLS"], "a") as f:
             f.write(f"{n}\n")

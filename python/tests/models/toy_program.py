@@ -3,6 +3,7 @@
 results.json out, per candidate or with --batch. The same arithmetic as toy_model.py."""
 import json
 import os
+import time
 
 
 def score(v):
@@ -16,6 +17,7 @@ if "candidates" in params:
 else:
     out = score(params["variables"])
 json.dump(out, open("results.json", "w"))
+time.sleep(float(os.environ.get("TOY_SLEEP_S", "0")) * len(out.get("results", [out])))  # a longer run
 if os.environ.get("TOY_CALLS"):  # who served (test_serve.py)
     with open(os.environ["TOY_CALLS"], "a") as f:
         f.write(f"{len(out.get('results', [out]))}\n")
