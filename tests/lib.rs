@@ -164,6 +164,11 @@ pub fn router(port: u16, dir: &Path, name: &str) -> Proc {
     p
 }
 
+/// Owned arguments as the `&str`s `Proc::spawn` and `direct_front` take.
+pub fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
 pub fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }

@@ -28,10 +28,6 @@ fn diagnostic_args(seed: &str, busy_us: &str) -> Vec<String> {
     .collect()
 }
 
-fn strs(v: &[String]) -> Vec<&str> {
-    v.iter().map(String::as_str).collect()
-}
-
 fn coordinator(
     port: u16,
     args: &[String],

@@ -12,10 +12,6 @@ use end_to_end::*;
 
 const LONG: Duration = Duration::from_secs(120);
 
-fn strs(v: &[String]) -> Vec<&str> {
-    v.iter().map(String::as_str).collect()
-}
-
 fn owned(v: &[&str]) -> Vec<String> {
     v.iter().map(|s| s.to_string()).collect()
 }

@@ -69,10 +69,6 @@ fn problem(seed: &str, pop: &str, generations: &str) -> Vec<String> {
     .collect()
 }
 
-fn strs(v: &[String]) -> Vec<&str> {
-    v.iter().map(String::as_str).collect()
-}
-
 fn worker(endpoint: &str, dir: &Path, name: &str, extra: &[&str]) -> Proc {
     let mut all = vec!["--connect", endpoint, "--threads", "1", "--name", name];
     all.extend(extra);
